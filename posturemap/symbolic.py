@@ -123,6 +123,11 @@ class KinematicsFunctions:
         R, p = self._placements[frame.parentJoint]
         return p + R @ ca.SX(frame.placement.translation), R @ ca.SX(frame.placement.rotation)
 
+    def point_expr(self, frame: str, local_point) -> ca.SX:
+        """World position (CasADi, function of ``z``) of a point fixed in a frame (link names are frames)."""
+        p, R = self.frame_expr(frame)
+        return p + R @ ca.SX(np.asarray(local_point, dtype=float).reshape(3))
+
     def frame_function(self, name: str) -> ca.Function:
         p, R = self.frame_expr(name)
         return ca.Function(f"placement_{name}", [self.z], [p, R], ["z"], ["position", "rotation"])
