@@ -1,0 +1,99 @@
+"""Writing results so that nothing computed is lost and nothing partial passes as complete.
+
+Every file is written to a temporary name in its destination folder, flushed
+to disk and then renamed over the destination (``os.replace`` is atomic on
+POSIX), so an interrupted run leaves either the old file or the new one,
+never a truncated one.  Stage outputs are keyed by a hash of their inputs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def _default(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating,)):
+        return float(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"cannot serialise {type(obj).__name__} to JSON")
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def to_json(obj) -> str:
+    # allow_nan=False: a NaN must be written as null on purpose, never as the non-standard literal
+    return json.dumps(obj, default=_default, indent=1, allow_nan=False)
+
+
+def atomic_write_json(path: str | Path, obj) -> Path:
+    return atomic_write_text(path, to_json(obj) + "\n")
+
+
+def read_json(path: str | Path):
+    with open(path) as fh:
+        return json.load(fh)
+
+
+def input_hash(*parts) -> str:
+    """Stable short hash of JSON-serialisable inputs (dict keys sorted)."""
+    text = json.dumps(parts, default=_default, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def atomic_write_csv(path: str | Path, header: list[str], rows) -> Path:
+    lines = [",".join(header)]
+    for row in rows:
+        lines.append(",".join(_csv_cell(v) for v in row))
+    return atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def _csv_cell(v) -> str:
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))
+    text = str(v)
+    return f'"{text}"' if ("," in text or '"' in text) else text
