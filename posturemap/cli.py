@@ -125,21 +125,24 @@ def build_parser() -> argparse.ArgumentParser:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     sub = ap.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("model", help="build a model; writes <results>/<subject>/model/{<name>.urdf,model.json}")
+
+    def add(name, text):
+        return sub.add_parser(name, help=text, description=text)
+    p = add("model", "build a model; writes <results>/<subject>/model/{<name>.urdf,model.json}")
     _model_args(p)
     p.set_defaults(func=cmd_model)
-    p = sub.add_parser("grid", help="model + posture grid + joint-angle map; reads the subject, writes "
+    p = add("grid", "model + posture grid + joint-angle map; reads the subject, writes "
                                     "<results>/<subject>/{postures.json,joint_angle_map.json/.csv,"
                                     "joint_angle_fit.csv,map_check.json,map_degree_comparison.csv}")
     _model_args(p)
     _grid_args(p)
     p.set_defaults(func=cmd_grid)
-    p = sub.add_parser("view", help="show the grid postures in meshcat (reads <results>/<subject>/postures.json); "
+    p = add("view", "show the grid postures in meshcat (reads <results>/<subject>/postures.json); "
                                     "--html FILE writes a self-contained page instead")
     _model_args(p)
     p.add_argument("--html", type=Path, default=None)
     p.set_defaults(func=cmd_view)
-    p = sub.add_parser("reproduce", help="every stage and every figure/table into <results>/ "
+    p = add("reproduce", "every stage and every figure/table into <results>/ "
                                          "(figures as PNG + CSV, postures.html)")
     _model_args(p)
     _grid_args(p)

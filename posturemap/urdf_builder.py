@@ -183,3 +183,15 @@ def build_urdf(subject: Subject, anthro: Anthropometry | None = None) -> str:
     u.link("accel_torso", None, [(_box(0.01 * H, 0.02 * H, 0.02 * H), (0, 0, 0), "marker")])
     u.joint("accel_torso_fixed", "torso", "accel_torso", torso_site)
     return u.text()
+
+
+def write_shipped_urdfs(folder) -> list:
+    """Regenerate ``models/urdf/<subject>.urdf`` for every shipped subject (tests check they match)."""
+    from pathlib import Path
+
+    from .artifacts import atomic_write_text
+    from .subject import load_subject, shipped_subjects
+    written = []
+    for name in shipped_subjects():
+        written.append(atomic_write_text(Path(folder) / f"{name}.urdf", build_urdf(load_subject(name))))
+    return written

@@ -1,0 +1,40 @@
+"""The command line end to end: the quick reproduce run writes every figure and table."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from posturemap.cli import main
+
+
+def test_reproduce_quick_writes_figures_and_maps(tmp_path, capsys):
+    assert main(["-q", "reproduce", "--quick", "--results", str(tmp_path), "--workers", "2"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for name in ("fig1_grid.png", "fig1_grid.csv", "fig4_joint_maps.png", "fig4_joint_maps.csv",
+                 "joint_strategies.md", "postures.html"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    sub = tmp_path / "audu2014"
+    for name in ("postures.json", "joint_angle_map.json", "joint_angle_map.csv", "joint_angle_fit.csv",
+                 "map_check.json", "map_degree_comparison.csv", "model/posturemap_audu2014.urdf"):
+        assert (sub / name).exists(), name
+    assert out["grid_summary"]["n_feasible"] > 0
+    # a rerun with nothing changed reuses the grid
+    assert main(["-q", "reproduce", "--quick", "--results", str(tmp_path), "--no-html"]) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert again["grid_summary"] == out["grid_summary"]
+
+
+def test_console_script_help():
+    res = subprocess.run([sys.executable, "-m", "posturemap.cli", "grid", "--help"], capture_output=True, text=True)
+    assert res.returncode == 0 and "postures.json" in res.stdout
+
+
+@pytest.mark.parametrize("args, words", [
+    (["model", "--subject", "nobody"], "no shipped subject"),
+    (["grid", "--step", "0", "--subject", "audu2014"], "step"),
+])
+def test_bad_input_exits_with_a_clear_error(tmp_path, capsys, args, words):
+    assert main(args + ["--results", str(tmp_path)]) == 2
+    assert words in capsys.readouterr().err
