@@ -17,7 +17,7 @@ def test_reproduce_quick_writes_figures_and_maps(tmp_path, capsys):
         assert (tmp_path / name).stat().st_size > 0, name
     sub = tmp_path / "audu2014"
     for name in ("postures.json", "joint_angle_map.json", "joint_angle_map.csv", "joint_angle_fit.csv",
-                 "map_check.json", "map_degree_comparison.csv", "model/posturemap_audu2014.urdf"):
+                 "map_check.json", "map_degree_comparison.csv", "model/audu2014.urdf"):
         assert (sub / name).exists(), name
     assert out["grid_summary"]["n_feasible"] > 0
     # a rerun with nothing changed reuses the grid

@@ -1,0 +1,249 @@
+"""Muscle parameters and paths from OpenSim's gait2392, mapped onto the posturemap human.
+
+Source of every number in the tables below: the OpenSim 4 distribution file
+``gait2392_simbody.osim`` (model "3DGaitModel2392": Delp SL, Loan JP, Hoy MG,
+Zajac FE, Topp EL, Rosen JM, IEEE Trans Biomed Eng 1990;37:757-67, lower
+limb; Anderson FC, Pandy MG, Comput Methods Biomech Biomed Eng 1999;2:201-31
+and J Biomech Eng 2001;123:381-90, low back and muscle strengths).  The values
+were copied from that file (its ``Thelen2003Muscle`` entries and joint
+definitions); gait2392's strengths are Anderson & Pandy's, larger than Delp
+1990's table.  gait2392 represents a 1.80 m, 75.16 kg subject.  Its axes are
+x anterior, y up, z to the right.
+
+Which gait2392 muscle stands for each stimulated muscle:
+
+* ``glmed`` = glut_med1 (anterior part; seed 002's GMED1),
+  ``glmax`` = glut_max1 (superior part; seed 002's GMAX1).
+* ``addmag`` = add_mag3, the posterior (ischial) part of adductor magnus, a hip
+  extensor: seed 000 stimulates "posterior adductor magnus (PA, hip
+  extension)".  Seed 002 writes AMAG1 for the same implanted channel; the
+  anatomy of the target (posterior fibres) decides for add_mag3.
+* ``ercspn`` = ercspn (gait2392 includes it: F0 2500 N, two path points,
+  pelvis to torso).
+* ``recfem`` = rect_fem, ``addlong`` = add_long (seed 000's surface channels).
+
+Mapping into our frames.  A gait2392 location p on a body becomes
+``c + s * M (p - c_g)`` on the corresponding posturemap segment, with
+``M (x, y, z) = (x, -z, y)`` (gait2392 axes to ours), ``c_g`` the gait2392
+joint centre the point is referred to, ``c`` our joint centre and ``s`` the
+ratio of our segment length to gait2392's:
+
+==========  ===========================  ==========================================
+segment     referred to                  gait2392 length used for s
+==========  ===========================  ==========================================
+pelvis      hip centre (hip muscles),    hip half-width 0.0835 m (our
+            lumbar joint (ercspn)        ``hip_half_width``)
+femur       hip-knee line (see below)    hip to knee 0.39582 m (our thigh length)
+tibia       knee (tibia origin)          knee to ankle 0.43 m (our shank length)
+foot        ankle centre                 ankle to metatarsophalangeal joint
+                                         0.13755 m (our ankle to ball, as in
+                                         :mod:`posturemap.anthropometry`)
+torso       lumbar joint                 stature 1.80 m (gait2392 has no shoulder)
+==========  ===========================  ==========================================
+
+gait2392's knee centre at full extension lies 4.5 mm behind the femur's y
+axis (its knee translation splines at knee angle 0: x -0.0045, y -0.39582),
+ours on it; femur points are therefore first sheared along x in proportion to
+their height so that the hip-knee line becomes the axis, then mapped.  Foot
+points are given in gait2392's ``calcn`` frame and moved to the talus (ankle)
+frame with gait2392's subtalar offset before mapping.  Left-side muscles are
+the mirror images (y -> -y) of the right ones, as in gait2392.
+
+Simplifications, all because the posturemap joints are pin joints and the
+model has no wrapping surfaces:
+
+* Conditional path points are kept when gait2392 activates them in the
+  standing range and dropped otherwise: med_gas P2 (condyles, active for knee
+  flexion 0-45 deg) and semimem P2 (active 0-32 deg) are kept as permanent
+  via points; rect_fem P2 and vas_lat P3/P4 (active only beyond 69 deg of
+  knee flexion) are dropped.
+* gait2392 moves the quadriceps insertion with knee angle (``MovingPathPoint``
+  tracking the patella) and translates the tibia along splines.  Here the
+  insertion is one point fixed on the tibia: gait2392's moving point at full
+  extension, mapped, then rotated about the muscle's last proximal point (in
+  the sagittal plane, which keeps the path length) until the knee moment arm
+  at full extension equals gait2392's, scaled by the tibia ratio.  gait2392's
+  extension moment arms at knee angle 0 (from its splines, evaluated with
+  OpenSim's SimmSpline): vas_lat 0.042782 m, rect_fem 0.049720 m.  At deep
+  flexion (beyond about 60 deg, outside standing) the fixed insertion
+  under-estimates the quadriceps moment arm.
+
+Musculotendon parameters.  F0 and pennation are gait2392's.  Optimal fibre
+length and tendon slack length are scaled by the ratio of our musculotendon
+length to gait2392's, both in the default pose (all coordinates zero), which
+is what OpenSim's ScaleTool does; it keeps the normalised fibre length of the
+default pose.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+# --- gait2392 joint geometry (from gait2392_simbody.osim) -------------------------------------
+G_HIP_IN_PELVIS = np.array([-0.0707, -0.0661, 0.0835])          # hip_r location in pelvis
+G_BACK_IN_PELVIS = np.array([-0.1007, 0.0815, 0.0])             # back joint location in pelvis
+G_KNEE_IN_FEMUR = np.array([-0.0044999857, -0.3958206964, 0.0])  # knee_r splines at knee_angle_r = 0
+G_ANKLE_IN_TIBIA = np.array([0.0, -0.43, 0.0])
+G_SUBTALAR_IN_TALUS = np.array([-0.04877, -0.04195, 0.00792])
+G_MTP_IN_CALCN = np.array([0.1788, -0.002, 0.00108])
+G_HEIGHT = 1.80                                                  # m, gait2392's generic subject
+G_FEMUR_LENGTH = -G_KNEE_IN_FEMUR[1]
+G_TIBIA_LENGTH = -G_ANKLE_IN_TIBIA[1]
+G_HIP_HALF_WIDTH = G_HIP_IN_PELVIS[2]
+G_ANKLE_TO_MTP = float(np.linalg.norm(G_SUBTALAR_IN_TALUS + G_MTP_IN_CALCN))
+
+# gait2392 knee extension moment arm at knee_angle_r = 0 of the two muscles whose insertion
+# gait2392 moves with the knee (see module docstring), m
+G_KNEE_MOMENT_ARM_AT_EXTENSION = {"vaslat": 0.042782, "recfem": 0.049720}
+
+# --- muscle table ---------------------------------------------------------------------------
+# key: (gait2392 muscle, F0 [N], optimal fibre length [m], tendon slack length [m],
+#       pennation at optimal fibre length [rad])
+GAIT2392_PARAMETERS = {
+    "medgas":  ("med_gas_r",   1558.0, 0.0600, 0.390, 0.29670597),
+    "tibant":  ("tib_ant_r",    905.0, 0.0980, 0.223, 0.08726646),
+    "vaslat":  ("vas_lat_r",   1871.0, 0.0840, 0.157, 0.08726646),
+    "semimem": ("semimem_r",   1288.0, 0.0800, 0.359, 0.26179939),
+    "addmag":  ("add_mag3_r",   488.0, 0.1310, 0.249, 0.08726646),
+    "glmed":   ("glut_med1_r",  819.0, 0.0535, 0.078, 0.13962634),
+    "glmax":   ("glut_max1_r",  573.0, 0.1420, 0.125, 0.08726646),
+    "ercspn":  ("ercspn_r",    2500.0, 0.1200, 0.030, 0.0),
+    "recfem":  ("rect_fem_r",  1169.0, 0.1140, 0.310, 0.08726646),
+    "addlong": ("add_long_r",   627.0, 0.1380, 0.110, 0.10471976),
+}
+
+# Right-side path points in gait2392 body frames, origin to insertion.  Bodies: "pelvis"
+# (referred to the hip centre), "pelvis@back" (referred to the back joint), "femur",
+# "tibia", "patella" (the tibia insertion built from gait2392's moving point at knee angle 0),
+# "calcn", "torso".
+GAIT2392_PATHS = {
+    "medgas":  (("femur", (-0.0190, -0.3929, -0.0235)), ("femur", (-0.0300, -0.4022, -0.0258)),
+                ("calcn", (0.0, 0.0310, -0.0053))),
+    "tibant":  (("tibia", (0.0179, -0.1624, 0.0115)), ("tibia", (0.0329, -0.3951, -0.0177)),
+                ("calcn", (0.1166, 0.0178, -0.0305))),
+    "vaslat":  (("femur", (0.0048, -0.1854, 0.0349)), ("femur", (0.0269, -0.2591, 0.0409)),
+                ("patella", (0.0599557, 0.0195864, 0.0165))),
+    "semimem": (("pelvis", (-0.1192, -0.09747, 0.07151)), ("tibia", (-0.0348, -0.03519, -0.01891)),
+                ("tibia", (-0.0270, -0.04771, -0.01957))),
+    "addmag":  (("pelvis", (-0.11108, -0.11413, 0.04882)), ("femur", (0.0070, -0.3837, -0.0266))),
+    "glmed":   (("pelvis", (-0.0408, 0.0304, 0.1209)), ("femur", (-0.0218, -0.0117, 0.0555))),
+    "glmax":   (("pelvis", (-0.1195, 0.0612, 0.0700)), ("pelvis", (-0.1291, 0.0012, 0.0886)),
+                ("femur", (-0.0457, -0.0248, 0.0392)), ("femur", (-0.0277, -0.0566, 0.0470))),
+    "ercspn":  (("pelvis@back", (-0.1400, 0.0439, 0.0436)), ("torso", (-0.0550, 0.1100, 0.0241))),
+    "recfem":  (("pelvis", (-0.0295, -0.0311, 0.0968)), ("patella", (0.0617576, 0.020984, 0.0014))),
+    "addlong": (("pelvis", (-0.0316, -0.0836, 0.0169)), ("femur", (0.0050, -0.2111, 0.0234))),
+}
+
+SPECIFIC_TENSION = 61.0e4   # N/m^2 (61 N/cm^2): Arnold EM et al., Ann Biomed Eng 2010;38:269-79
+
+_G_BODY_ORIGIN = {   # gait2392 body origins in the pelvis frame in the default pose (all coordinates 0)
+    "pelvis": np.zeros(3), "pelvis@back": np.zeros(3), "femur": G_HIP_IN_PELVIS,
+    "tibia": G_HIP_IN_PELVIS + G_KNEE_IN_FEMUR, "patella": G_HIP_IN_PELVIS + G_KNEE_IN_FEMUR,
+    "calcn": G_HIP_IN_PELVIS + G_KNEE_IN_FEMUR + G_ANKLE_IN_TIBIA + G_SUBTALAR_IN_TALUS,
+    "torso": G_BACK_IN_PELVIS,
+}
+
+
+def _to_ours(v) -> np.ndarray:
+    x, y, z = v
+    return np.array([x, -z, y], dtype=float)
+
+
+def gait2392_default_length(key: str) -> float:
+    """gait2392 musculotendon length in its default pose, m (straight segments between points)."""
+    pts = [_G_BODY_ORIGIN[body] + np.asarray(p) for body, p in GAIT2392_PATHS[key]]
+    return float(sum(np.linalg.norm(b - a) for a, b in zip(pts[:-1], pts[1:])))
+
+
+@dataclasses.dataclass(frozen=True)
+class Scales:
+    pelvis: float
+    femur: float
+    tibia: float
+    foot: float
+    torso: float
+
+
+def segment_scales(anthro) -> Scales:
+    ankle_to_ball = np.array([0.8 * anthro.foot_length - anthro.heel_to_ankle, 0.0, -anthro.ankle_height])
+    return Scales(pelvis=anthro.hip_half_width / G_HIP_HALF_WIDTH, femur=anthro.thigh_length / G_FEMUR_LENGTH,
+                  tibia=anthro.shank_length / G_TIBIA_LENGTH,
+                  foot=float(np.linalg.norm(ankle_to_ball)) / G_ANKLE_TO_MTP, torso=anthro.height / G_HEIGHT)
+
+
+def _map_point(body: str, p, anthro, s: Scales):
+    """(our right-side frame, our local point) of a gait2392 right-side point."""
+    p = np.asarray(p, dtype=float)
+    if body == "pelvis":
+        return "pelvis", np.array([0.0, -anthro.hip_half_width, 0.0]) + s.pelvis * _to_ours(p - G_HIP_IN_PELVIS)
+    if body == "pelvis@back":
+        return "pelvis", np.array([0.0, 0.0, anthro.lumbar_above_hip]) + s.pelvis * _to_ours(p - G_BACK_IN_PELVIS)
+    if body == "femur":
+        sheared = p - np.array([G_KNEE_IN_FEMUR[0] * p[1] / G_KNEE_IN_FEMUR[1], 0.0, 0.0])
+        return "femur_r", s.femur * _to_ours(sheared)
+    if body in ("tibia", "patella"):
+        return "tibia_r", s.tibia * _to_ours(p)
+    if body == "calcn":
+        return "foot_r", s.foot * _to_ours(p + G_SUBTALAR_IN_TALUS)
+    if body == "torso":
+        return "torso", s.torso * _to_ours(p)
+    raise KeyError(body)
+
+
+def _in_femur(frame: str, local, anthro) -> np.ndarray:
+    """A right-side point of the default pose in the right femur frame (all joint angles zero)."""
+    if frame == "femur_r":
+        return np.asarray(local, dtype=float)
+    if frame == "pelvis":
+        return np.asarray(local, dtype=float) - np.array([0.0, -anthro.hip_half_width, 0.0])
+    if frame == "tibia_r":
+        return np.asarray(local, dtype=float) + np.array([0.0, 0.0, -anthro.thigh_length])
+    raise ValueError(f"no default-pose transform from {frame} to femur_r")
+
+
+def _equivalent_patellar_insertion(proximal_femur, insertion_tibia, thigh_length, target_flexion_arm):
+    """Rotate the insertion about the proximal point (sagittal plane) to a given knee moment arm.
+
+    Moment arm about knee_flexion (+y axis of femur and tibia, through the knee) of the
+    segment proximal -> insertion, m; negative for an extensor.
+    """
+    from scipy.optimize import brentq
+
+    knee = np.array([0.0, 0.0, -thigh_length])
+    a = np.asarray(proximal_femur, dtype=float)
+    p0 = knee + np.asarray(insertion_tibia, dtype=float)
+
+    def rotated(alpha):
+        c, s_ = np.cos(alpha), np.sin(alpha)
+        ry = np.array([[c, 0.0, s_], [0.0, 1.0, 0.0], [-s_, 0.0, c]])
+        return a + ry @ (p0 - a)
+
+    def residual(alpha):
+        p = rotated(alpha)
+        u = (p - a) / np.linalg.norm(p - a)
+        return -float(u @ np.cross([0.0, 1.0, 0.0], p - knee)) - target_flexion_arm
+
+    alpha = brentq(residual, -0.6, 0.6, xtol=1e-15)
+    return rotated(alpha) - knee
+
+
+def right_side_geometry(anthro) -> dict:
+    """key -> tuple of (frame, local point) of the right-side muscle on the posturemap human."""
+    s = segment_scales(anthro)
+    out = {}
+    for key, path in GAIT2392_PATHS.items():
+        pts = [_map_point(body, p, anthro, s) for body, p in path]
+        if path[-1][0] == "patella":
+            prox = _in_femur(*pts[-2], anthro)
+            target = -s.tibia * G_KNEE_MOMENT_ARM_AT_EXTENSION[key]
+            pts[-1] = ("tibia_r", _equivalent_patellar_insertion(prox, pts[-1][1], anthro.thigh_length, target))
+        out[key] = tuple(pts)
+    return out
+
+
+def mirror(frame: str, point) -> tuple:
+    """The left-side counterpart of a right-side path point."""
+    p = np.asarray(point, dtype=float) * np.array([1.0, -1.0, 1.0])
+    return (frame[:-2] + "_l" if frame.endswith("_r") else frame), p
