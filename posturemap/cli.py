@@ -16,7 +16,7 @@ from pathlib import Path
 from .grid import GridSettings, GridSpec, ModelSpec
 from .pipeline import PostureStageConfig, run_model_stage, run_posture_stages, stage_dir
 
-STUDIES = ("fig1_grid", "fig4_joint_maps", "joint_strategies")
+STUDIES = ("fig1_grid", "fig4_joint_maps", "joint_strategies", "fig5_activation_maps")
 
 
 def _spec(args) -> ModelSpec:

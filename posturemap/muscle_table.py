@@ -6,8 +6,9 @@ Zajac FE, Topp EL, Rosen JM, IEEE Trans Biomed Eng 1990;37:757-67, lower
 limb; Anderson FC, Pandy MG, Comput Methods Biomech Biomed Eng 1999;2:201-31
 and J Biomech Eng 2001;123:381-90, low back and muscle strengths).  The values
 were copied from that file (its ``Thelen2003Muscle`` entries and joint
-definitions); gait2392's strengths are Anderson & Pandy's, larger than Delp
-1990's table.  gait2392 represents a 1.80 m, 75.16 kg subject.  Its axes are
+definitions).  The F0 values are gait2392's, not Delp 1990's original table
+(several are larger there, e.g. glut_med1 819 N against 546 N).  gait2392
+represents a 1.80 m, 75.16 kg subject.  Its axes are
 x anterior, y up, z to the right.
 
 Which gait2392 muscle stands for each stimulated muscle:
@@ -64,9 +65,15 @@ model has no wrapping surfaces:
   the sagittal plane, which keeps the path length) until the knee moment arm
   at full extension equals gait2392's, scaled by the tibia ratio.  gait2392's
   extension moment arms at knee angle 0 (from its splines, evaluated with
-  OpenSim's SimmSpline): vas_lat 0.042782 m, rect_fem 0.049720 m.  At deep
-  flexion (beyond about 60 deg, outside standing) the fixed insertion
-  under-estimates the quadriceps moment arm.
+  OpenSim's SimmSpline): vas_lat 0.042782 m, rect_fem 0.049720 m.  Over
+  0-90 deg of knee flexion the resulting knee moment arms stay within 0.25 cm
+  (vasti) and 0.45 cm (rectus femoris, ours larger at 10-60 deg) of
+  gait2392's, scaled.
+* Without wrapping surfaces straight segments can cross a joint axis far
+  from standing: the gastrocnemius knee moment arm changes sign beyond about
+  65 deg of knee flexion (gait2392 drops its condylar via point at 45 deg)
+  and the erector spinae stops extending beyond about 80 deg of trunk
+  flexion.  ``studies/moment_arms.py`` plots every curve over the full ranges.
 
 Musculotendon parameters.  F0 and pennation are gait2392's.  Optimal fibre
 length and tendon slack length are scaled by the ratio of our musculotendon
@@ -84,7 +91,7 @@ import numpy as np
 # --- gait2392 joint geometry (from gait2392_simbody.osim) -------------------------------------
 G_HIP_IN_PELVIS = np.array([-0.0707, -0.0661, 0.0835])          # hip_r location in pelvis
 G_BACK_IN_PELVIS = np.array([-0.1007, 0.0815, 0.0])             # back joint location in pelvis
-G_KNEE_IN_FEMUR = np.array([-0.0044999857, -0.3958206964, 0.0])  # knee_r splines at knee_angle_r = 0
+G_KNEE_IN_FEMUR = np.array([-0.0044998565, -0.3958206964, 0.0])  # knee_r splines at knee_angle_r = 0
 G_ANKLE_IN_TIBIA = np.array([0.0, -0.43, 0.0])
 G_SUBTALAR_IN_TALUS = np.array([-0.04877, -0.04195, 0.00792])
 G_MTP_IN_CALCN = np.array([0.1788, -0.002, 0.00108])
@@ -95,8 +102,35 @@ G_HIP_HALF_WIDTH = G_HIP_IN_PELVIS[2]
 G_ANKLE_TO_MTP = float(np.linalg.norm(G_SUBTALAR_IN_TALUS + G_MTP_IN_CALCN))
 
 # gait2392 knee extension moment arm at knee_angle_r = 0 of the two muscles whose insertion
-# gait2392 moves with the knee (see module docstring), m
+# gait2392 moves with the knee (see module docstring), m.  Computed from the SimmSpline knots
+# below (gait2392's knee_r translations and the vas_lat_r-P5 / rect_fem_r-P3 MovingPathPoints;
+# knee_angle_r > 0 is extension) as -d|T(q) - A|/dq at q = 0, A = vas_lat_r-P2 in the femur,
+# resp. rect_fem_r-P1 in the pelvis seen from the femur; tests/test_osim_export.py repeats it
+# with OpenSim's SimmSpline.
 G_KNEE_MOMENT_ARM_AT_EXTENSION = {"vaslat": 0.042782, "recfem": 0.049720}
+_PATELLA_Q = (-2.0944, -1.99997, -1.5708, -1.45752, -1.39626, -1.0472, -0.698132, -0.526391, -0.349066,
+              -0.174533, 0.0, 0.00017453, 0.00034907, 0.0279253, 0.0872665, 0.174533, 2.0944)
+GAIT2392_KNEE_SPLINES = {
+    "knee_x": ((-2.0944, -1.74533, -1.39626, -1.0472, -0.698132, -0.349066, -0.174533, 0.197344, 0.337395,
+                0.490178, 1.52146, 2.0944),
+               (-0.0032, 0.00179, 0.00411, 0.0041, 0.00212, -0.001, -0.0031, -0.005227, -0.005435, -0.005574,
+                -0.005435, -0.00525)),
+    "knee_y": ((-2.0944, -1.22173, -0.523599, -0.349066, -0.174533, 0.159149, 2.0944),
+               (-0.4226, -0.4082, -0.399, -0.3976, -0.3966, -0.395264, -0.396)),
+    "vaslat_x": (_PATELLA_Q, (0.0142897, 0.016703, 0.0262145, 0.0283623, 0.0294674, 0.0352709, 0.0408785,
+                              0.0437291, 0.0469704, 0.0518742, 0.0599557, 0.0599647, 0.0599738, 0.0614577,
+                              0.0650351, 0.0711867, 0.0583766)),
+    "vaslat_y": (_PATELLA_Q, (0.0215318, 0.0218815, 0.0232362, 0.0234019, 0.0234371, 0.0230439, 0.0223842,
+                              0.0220151, 0.0216359, 0.0210971, 0.0195864, 0.0195842, 0.019582, 0.01919, 0.018008,
+                              0.0151073, -0.0653421)),
+    "recfem_x": (_PATELLA_Q, (0.0155805, 0.0179938, 0.0275081, 0.0296564, 0.0307615, 0.0365695, 0.0422074,
+                              0.0450902, 0.048391, 0.0534299, 0.0617576, 0.0617669, 0.0617762, 0.0633083,
+                              0.066994, 0.0733035, 0.0573481)),
+    "recfem_y": (_PATELLA_Q, (0.0234116, 0.0237613, 0.0251141, 0.0252795, 0.0253146, 0.0249184, 0.0242373,
+                              0.0238447, 0.0234197, 0.0227644, 0.020984, 0.0209814, 0.0209788, 0.0205225,
+                              0.0191754, 0.0159554, -0.0673774)),
+}
+GAIT2392_PATELLA_Z = {"vaslat": 0.0165, "recfem": 0.0014}
 
 # --- muscle table ---------------------------------------------------------------------------
 # key: (gait2392 muscle, F0 [N], optimal fibre length [m], tendon slack length [m],

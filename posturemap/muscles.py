@@ -12,9 +12,11 @@ fraction of able-bodied strength (disuse atrophy, incomplete recruitment by
 the electrodes); seed 002 scales its model's forces "to reflect the actual
 forces expected to be available in subjects with SCI" citing Nataraj et al.
 2012 (J Appl Biomech 28:85-92) and Kobetic et al. 1994 (IEEE Trans Rehabil Eng
-2:11-17).  The shipped subjects use 0.3; the scale is an argument so studies
-can vary it.  ``pcsa`` (used by seed 002's force-sharing objective) comes from
-the unscaled F0 and a specific tension of 61 N/cm^2.
+2:11-17).  The shipped subjects use 0.3 (``strength_scale`` in
+posturemap/data/subject_*.toml); the scale is an argument so studies can vary
+it (:meth:`MuscleSet.for_subject` takes the subject's).  ``pcsa`` (used by
+seed 002's force-sharing objective) comes from the unscaled F0 and a specific
+tension of 61 N/cm^2.
 
 Curves: De Groote F, Kinney AL, Rao AV, Fregly BJ, Ann Biomed Eng
 2016;44:2922-36, in the exact form of OpenSim's ``DeGrooteFregly2016Muscle``
@@ -29,7 +31,12 @@ stretch changes fibre length little, while an elastic tendon would add a stiff
 fibre-length state per muscle to every simulation and optimisation.  With a
 rigid tendon the fibre length follows from the path length:
 ``l_fibre_along_tendon = l_mt - l_slack`` and constant-thickness pennation
-(``l_opt sin(alpha_opt)`` constant).
+(``l_opt sin(alpha_opt)`` constant).  A path shorter than the tendon slack
+length (only far from standing: semimembranosus with the knee flexed beyond
+about 70 deg and the hip extended, gluteus medius in extreme abduction) is
+slack and carries no force; there OpenSim's DeGrooteFregly2016Muscle with a
+rigid tendon returns a small negative (pushing) force instead, its only
+difference from this module.
 
 Moment arms are the geometric derivative ``r = -dl/dq`` of the CasADi path
 length (automatic differentiation), so ``r * F`` is the joint torque of a
@@ -113,9 +120,10 @@ def activation_rate(excitation, activation, tau_act: float = TAU_ACTIVATION, tau
     ``da/dt = [f / (tau_act (0.5 + 1.5 a)) + (1 - f)(0.5 + 1.5 a) / tau_deact] (e - a)`` with
     ``f = 0.5 + 0.5 tanh(b (e - a))``.  The effective time constant is thus
     ``tau_act (0.5 + 1.5 a)`` when rising and ``tau_deact / (0.5 + 1.5 a)`` when
-    falling (Winters 1995 / He et al. 1991 form).  ``smoothing`` b = 10 makes the
-    switch sharp; OpenSim's ``activation_dynamics_smoothing`` defaults to De Groote's
-    0.1, which blends the two time constants, so the .osim export sets it to 10.
+    falling (the activation-dependent time constants of Raasch et al. 1997, which De
+    Groote et al. 2016 use with tau_act 15 ms, tau_deact 60 ms).  ``smoothing`` b = 10
+    makes the switch sharp; OpenSim's ``activation_dynamics_smoothing`` defaults to 0.1,
+    which nearly averages the two time constants, so the .osim export sets it to 10.
     """
     e = _finite_array(excitation, "excitation")
     a = _finite_array(activation, "activation")
@@ -147,7 +155,8 @@ class MuscleSet:
         unknown = [n for n in names if n not in MUSCLE_NAMES]
         if unknown or not names or len(set(names)) != len(names):
             raise ValueError(f"muscle names must be distinct members of MUSCLE_NAMES {MUSCLE_NAMES}; got {names}")
-        if isinstance(strength_scale, bool) or not (np.isfinite(strength_scale) and strength_scale > 0):
+        if (isinstance(strength_scale, bool) or not isinstance(strength_scale, (int, float, np.floating))
+                or not (np.isfinite(strength_scale) and strength_scale > 0)):
             raise ValueError(f"strength_scale must be a positive number, got {strength_scale!r}")
         for frame in ("pelvis", "torso", "femur_r", "tibia_r", "foot_r", "femur_l", "tibia_l", "foot_l"):
             if not model.model.existFrame(frame):
@@ -177,6 +186,7 @@ class MuscleSet:
         self.length_function = ca.Function("musculotendon_lengths", [kin.z], [l_expr], ["z"], ["lmt"])
         self.length_jacobian_function = ca.Function("musculotendon_length_jacobian", [kin.z],
                                                     [ca.jacobian(l_expr, kin.z)], ["z"], ["dlmt_dz"])
+        self._length_and_jacobian = ca.Function("lmt_and_jacobian", [kin.z], [l_expr, ca.jacobian(l_expr, kin.z)])
 
         f0, lopt, lts, penn = (np.array([mt.GAIT2392_PARAMETERS[n[:-2]][i] for n in names]) for i in range(1, 5))
         ratio = self.lengths(np.zeros(self.nz)) / np.array([mt.gait2392_default_length(n[:-2]) for n in names])
@@ -224,46 +234,60 @@ class MuscleSet:
         """Fibre kinematics with a rigid tendon.
 
         Keys: ``musculotendon_length`` (m), ``fiber_length`` (m), ``normalized_fiber_length``,
-        ``pennation_angle`` (rad), ``cos_pennation``, and, when ``zdot`` is given,
-        ``musculotendon_velocity`` (m/s), ``fiber_velocity`` (m/s) and
-        ``normalized_fiber_velocity`` (fibre velocity / (10 l_opt/s)), zero otherwise.
+        ``pennation_angle`` (rad, ``asin(l_opt sin(alpha_opt) / l_fibre)``), ``cos_pennation``
+        (fibre length along the tendon / fibre length, negative when slack),
+        ``musculotendon_velocity`` (m/s), ``fiber_velocity`` (m/s), ``normalized_fiber_velocity``
+        (fibre velocity / (10 l_opt/s)), ``slack`` (path shorter than the tendon slack length);
+        the velocities are zero when ``zdot`` is None.  All as OpenSim's DeGrooteFregly2016Muscle
+        computes them with ``ignore_tendon_compliance``.
         """
+        return self._fiber_state(z, zdot)[0]
+
+    def _fiber_state(self, z, zdot):
         z = self._vector(z, self.nz, "z")
-        lmt = self.lengths(z)
+        lmt, jac = (np.asarray(v) for v in self._length_and_jacobian(z))
+        lmt = lmt.ravel()
         along = lmt - self.tendon_slack_length
         lm = np.sqrt(along**2 + self._fiber_width**2)
         cos_alpha = along / lm
-        if zdot is None:
-            vmt = np.zeros(self.n)
-        else:
-            vmt = self.length_jacobian(z) @ self._vector(zdot, self.nz, "zdot")
+        vmt = np.zeros(self.n) if zdot is None else jac @ self._vector(zdot, self.nz, "zdot")
         vm = vmt * cos_alpha
-        return {"musculotendon_length": lmt, "fiber_length": lm, "normalized_fiber_length": lm / self.optimal_fiber_length,
-                "pennation_angle": np.arccos(np.clip(cos_alpha, -1.0, 1.0)), "cos_pennation": cos_alpha,
-                "musculotendon_velocity": vmt, "fiber_velocity": vm,
-                "normalized_fiber_velocity": vm / (self.max_contraction_velocity * self.optimal_fiber_length)}
+        state = {"musculotendon_length": lmt, "fiber_length": lm, "normalized_fiber_length": lm / self.optimal_fiber_length,
+                 "pennation_angle": np.arcsin(self._fiber_width / lm), "cos_pennation": cos_alpha,
+                 "slack": along <= 0.0,
+                 "musculotendon_velocity": vmt, "fiber_velocity": vm,
+                 "normalized_fiber_velocity": vm / (self.max_contraction_velocity * self.optimal_fiber_length)}
+        return state, jac
 
     # --- forces ------------------------------------------------------------------------------
     def force_components(self, z) -> tuple[np.ndarray, np.ndarray]:
         """(active force per unit activation at zero velocity, passive force) along the path, N."""
         s = self.fiber_state(z)
         x = s["normalized_fiber_length"]
-        return (self.max_isometric_force * _fl(x, np) * s["cos_pennation"],
-                self.max_isometric_force * _fpe(x, np) * s["cos_pennation"])
+        transmit = np.maximum(s["cos_pennation"], 0.0)
+        return self.max_isometric_force * _fl(x, np) * transmit, self.max_isometric_force * _fpe(x, np) * transmit
+
+    def _forces(self, activation, z, zdot):
+        a = self._activation(activation)
+        s, jac = self._fiber_state(z, zdot)
+        x = s["normalized_fiber_length"]
+        fv = _fv(s["normalized_fiber_velocity"], np) if zdot is not None else 1.0
+        transmit = np.maximum(s["cos_pennation"], 0.0)
+        return self.max_isometric_force * (a * _fl(x, np) * fv + _fpe(x, np)) * transmit, jac
 
     def forces(self, activation, z, zdot=None) -> np.ndarray:
         """Musculotendon (= tendon) force along the path, N; force-velocity applied when zdot is given."""
-        a = self._activation(activation)
-        s = self.fiber_state(z, zdot)
-        x = s["normalized_fiber_length"]
-        fv = _fv(s["normalized_fiber_velocity"], np) if zdot is not None else 1.0
-        return self.max_isometric_force * (a * _fl(x, np) * fv + _fpe(x, np)) * s["cos_pennation"]
+        return self._forces(activation, z, zdot)[0]
 
     def generalized_forces(self, activation, z, zdot=None) -> np.ndarray:
-        """Generalised force in Pinocchio's tangent space (nv,): zero base rows, r^T F on joint rows."""
+        """Generalised force in Pinocchio's tangent space (nv,): zero base rows, r^T F on joint rows.
+
+        Exact for a free-floating base: path lengths are invariant under rigid motions of the
+        whole body, so muscle tensions do no work on the base coordinates.
+        """
+        force, jac = self._forces(activation, z, zdot)
         tau = np.zeros(self.model.model.nv)
-        tau[6:6 + len(self.joint_names)] = self.moment_arms(self._vector(z, self.nz, "z")).T @ self.forces(
-            activation, z, zdot)
+        tau[6:6 + len(self.joint_names)] = -jac[:, self._joints].T @ force
         return tau
 
     def force_function(self) -> ca.Function:
@@ -271,12 +295,13 @@ class MuscleSet:
         a = ca.SX.sym("a", self.n)
         zdot = ca.SX.sym("zdot", self.nz)
         z = self.model.kin.z
+        dm = ca.DM
         lmt = self.length_function(z)
-        along = lmt - self.tendon_slack_length
-        lm = ca.sqrt(along**2 + self._fiber_width**2)
+        along = lmt - dm(self.tendon_slack_length)
+        lm = ca.sqrt(along**2 + dm(self._fiber_width**2))
         cos_alpha = along / lm
-        vm = (self.length_jacobian_function(z) @ zdot) * cos_alpha
-        x = lm / self.optimal_fiber_length
-        v = vm / (self.max_contraction_velocity * self.optimal_fiber_length)
-        f = self.max_isometric_force * (a * _fl(x, ca) * _fv(v, ca) + _fpe(x, ca)) * cos_alpha
+        vm = ca.mtimes(self.length_jacobian_function(z), zdot) * cos_alpha
+        x = lm / dm(self.optimal_fiber_length)
+        v = vm / dm(self.max_contraction_velocity * self.optimal_fiber_length)
+        f = dm(self.max_isometric_force) * (a * _fl(x, ca) * _fv(v, ca) + _fpe(x, ca)) * ca.fmax(cos_alpha, 0)
         return ca.Function("muscle_forces", [a, z, zdot], [f], ["activation", "z", "zdot"], ["force"])

@@ -163,8 +163,7 @@ def build_osim_xml(model, muscles: MuscleSet) -> str:
     """The .osim document (OpenSim 4 XML) as text."""
     pm = model.model
     groups = _joint_groups(pm)
-    body_of_joint = {1: "pelvis"}
-    body_of_joint[1] = _body_link(pm, 1)
+    body_of_joint = {1: _body_link(pm, 1)}
     for chain in groups:
         link = _body_link(pm, chain[-1])
         for j in chain:
@@ -264,3 +263,89 @@ def export_osim(model, muscles: MuscleSet, path) -> Path:
     path = Path(path)
     path.write_text(build_osim_xml(model, muscles))
     return path
+
+
+# --- evaluating an exported model in OpenSim -------------------------------------------------------
+# The opensim 4.6 wheel ships its own libcasadi with the same soname as the casadi wheel's, so
+# the two cannot live in one process (whichever loads second fails with undefined symbols).
+# OpenSim therefore runs in a child Python process that never imports casadi (nor posturemap).
+_PEER = r'''
+import json, sys
+import opensim as osim
+req = json.load(open(sys.argv[1]))
+model = osim.Model(req["osim"])
+state = model.initSystem()
+coords, muscles, names = model.getCoordinateSet(), model.getMuscles(), req["muscles"]
+keys = ("lengths", "moment_arms", "normalized_fiber_length", "pennation_angle", "normalized_fiber_velocity",
+        "tendon_force", "activation_rate")
+out = {k: [] for k in keys}
+for z, zdot, act, exc in zip(req["z"], req["zdot"], req["activation"], req["excitation"]):
+    for n, q, u in zip(req["coordinates"], z, zdot):
+        c = coords.get(n)
+        c.setValue(state, q, False)
+        c.setSpeedValue(state, u)
+    for n, a in zip(names, act):
+        muscles.get(n).setActivation(state, a)
+    model.realizePosition(state)
+    out["lengths"].append([muscles.get(n).getLength(state) for n in names])
+    out["moment_arms"].append([[muscles.get(n).computeMomentArm(state, coords.get(j)) for j in req["joints"]]
+                               for n in names])
+    controls = osim.Vector(model.getNumControls(), 0.0)
+    for n, e in zip(names, exc):
+        muscles.get(n).addInControls(osim.Vector(1, e), controls)
+    model.setControls(state, controls)
+    model.realizeAcceleration(state)
+    for key, getter in (("normalized_fiber_length", "getNormalizedFiberLength"), ("pennation_angle", "getPennationAngle"),
+                        ("normalized_fiber_velocity", "getNormalizedFiberVelocity"), ("tendon_force", "getTendonForce")):
+        out[key].append([getattr(muscles.get(n), getter)(state) for n in names])
+    out["activation_rate"].append([muscles.get(n).getStateVariableDerivativeValue(state, "activation") for n in names])
+dgf = osim.DeGrooteFregly2016Muscle.safeDownCast(muscles.get(names[0]))
+out["active_force_length"] = [dgf.calcActiveForceLengthMultiplier(x) for x in req["curve_lengths"]]
+out["passive_force_length"] = [dgf.calcPassiveForceMultiplier(x) for x in req["curve_lengths"]]
+out["force_velocity"] = [dgf.calcForceVelocityMultiplier(v) for v in req["curve_velocities"]]
+out["splines"] = {}
+for name, (x, y, at) in req.get("splines", {}).items():
+    s = osim.SimmSpline()
+    for a, b in zip(x, y):
+        s.addPoint(a, b)
+    out["splines"][name] = [s.calcValue(osim.Vector(1, t)) for t in at]
+out["total_mass"] = model.getTotalMass(state)
+out["coordinates"] = [coords.get(i).getName() for i in range(coords.getSize())]
+out["muscles"] = [muscles.get(i).getName() for i in range(muscles.getSize())]
+json.dump(out, open(sys.argv[2], "w"))
+'''
+
+
+def opensim_evaluate(osim_path, coordinates, joints, muscle_names, z, zdot, activation, excitation,
+                     curve_lengths=(), curve_velocities=(), splines=None, python=None, timeout=600) -> dict:
+    """Evaluate an exported model with OpenSim in a child process.
+
+    ``z``, ``zdot``: (k, n_coordinates) values and speeds of ``coordinates`` (OpenSim names);
+    ``activation``, ``excitation``: (k, n_muscles).  Returns arrays: ``lengths`` (k, n),
+    ``moment_arms`` (k, n, n_joints) from ``computeMomentArm`` about ``joints``,
+    ``normalized_fiber_length``, ``pennation_angle``, ``normalized_fiber_velocity``,
+    ``tendon_force``, ``activation_rate`` (k, n); the DeGrooteFregly2016 curves at
+    ``curve_lengths`` / ``curve_velocities``; SimmSpline values for ``splines``
+    ({name: (x, y, at)}); ``total_mass``, ``coordinates``, ``muscles``.
+    """
+    import json
+    import subprocess
+    import sys
+    import tempfile
+
+    request = {"osim": str(Path(osim_path).resolve()), "coordinates": list(coordinates), "joints": list(joints),
+               "muscles": list(muscle_names), "z": np.asarray(z, float).tolist(),
+               "zdot": np.asarray(zdot, float).tolist(), "activation": np.asarray(activation, float).tolist(),
+               "excitation": np.asarray(excitation, float).tolist(),
+               "curve_lengths": [float(x) for x in curve_lengths], "curve_velocities": [float(v) for v in curve_velocities],
+               "splines": {k: [list(map(float, x)), list(map(float, y)), list(map(float, at))]
+                           for k, (x, y, at) in (splines or {}).items()}}
+    with tempfile.TemporaryDirectory() as tmp:
+        req_path, out_path = Path(tmp) / "request.json", Path(tmp) / "result.json"
+        req_path.write_text(json.dumps(request))
+        proc = subprocess.run([python or sys.executable, "-c", _PEER, str(req_path), str(out_path)],
+                              capture_output=True, text=True, timeout=timeout)
+        if proc.returncode != 0 or not out_path.exists():
+            raise RuntimeError(f"OpenSim evaluation failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
+        out = json.loads(out_path.read_text())
+    return {k: (v if k in ("splines", "coordinates", "muscles", "total_mass") else np.asarray(v)) for k, v in out.items()}

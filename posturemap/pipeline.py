@@ -1,6 +1,6 @@
 """The stages as functions of their inputs, writing their artifacts under one results folder.
 
-    model -> postures (grid) -> joint-angle map (+ checks)
+    model -> postures (grid) -> joint-angle map (+ checks) -> statics -> activation map
 
 Each stage reads only what the stages before it wrote, and each artifact is
 written atomically.  The grid stage caches per point (see
@@ -28,6 +28,7 @@ class PostureStageConfig:
     grid: GridSpec = GridSpec()
     settings: GridSettings = GridSettings()
     map_degree: int = 2
+    activation_degree: int = 3
     compare_degrees: tuple = (1, 2, 3, 4)
 
 
@@ -88,6 +89,12 @@ def run_posture_stages(cfg: PostureStageConfig, results: str | Path, *, schedule
     result = {"out": str(out), "model_hash": model.model_hash, "grid_summary": grid["summary"],
               "map_check": {"on_grid": check["on_grid"], "between_grid": check["between_grid"]},
               "timings_s": timings}
+    if cfg.spec.kind == "human":
+        from .activation import run_activation_stage
+        t = time.perf_counter()
+        statics = run_activation_stage(grid, model, out, cfg.activation_degree)
+        timings["statics_and_activation_map"] = time.perf_counter() - t
+        result["statics_summary"] = statics["summary"]
     atomic_write_json(out / "stage_summary.json", result)
     return result
 
