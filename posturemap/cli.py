@@ -1,7 +1,11 @@
 """The ``posturemap`` command: one subcommand per stage, and ``reproduce``.
 
-Every subcommand says in its ``--help`` what it reads and writes.  Results go
-under ``--results`` (default ``results/``), one folder per subject or robot.
+Settings come from a study TOML file (``--config``; by default the shipped
+study of the subject, ``posturemap/data/study_<subject>.toml``); options given
+on the command line override the file.  Every subcommand says in its
+``--help`` what it reads and writes.  Results go under ``--results`` (default
+``results/``), one folder per subject or robot; a log of each run is appended
+to ``<results>/posturemap.log``.
 """
 
 from __future__ import annotations
@@ -9,46 +13,19 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import logging
 import sys
 import time
 from pathlib import Path
 
-from .grid import GridSettings, GridSpec, ModelSpec
-from .pipeline import PostureStageConfig, run_model_stage, run_posture_stages, stage_dir
+from .config import ConfigError, load_config
+from .pipeline import PostureStageConfig, run_posture_stages, stage_dir
 
-STUDIES = ("fig1_grid", "fig4_joint_maps", "joint_strategies", "fig5_activation_maps")
+log = logging.getLogger("posturemap")
 
-
-def _spec(args) -> ModelSpec:
-    if getattr(args, "robot", None):
-        return ModelSpec("robot", str(Path(args.robot).resolve()))
-    return ModelSpec("human", args.subject)
-
-
-def _grid_args(p):
-    p.add_argument("--ap", nargs=2, type=float, default=(0.0, 0.22), metavar=("MIN", "MAX"),
-                   help="AP offsets of the CoM targets from neutral, m (anterior +; default 0 0.22)")
-    p.add_argument("--ml", nargs=2, type=float, default=(-0.10, 0.10), metavar=("MIN", "MAX"),
-                   help="ML offsets from neutral, m (left +; default -0.10 0.10)")
-    p.add_argument("--step", type=float, default=0.02, help="grid step, m (default 0.02)")
-    p.add_argument("--starts", type=int, default=40, help="random starts per point (default 40)")
-    p.add_argument("--seed", type=int, default=2014, help="seed of the random starts (default 2014)")
-    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
-    p.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://host:port) to run on a cluster")
-    p.add_argument("--degree", type=int, default=2, help="degree of the joint-angle map (seed 002: 2)")
-
-
-def _model_args(p):
-    p.add_argument("--subject", default="audu2014",
-                   help="shipped subject name (audu2014, nataraj2012) or a subject TOML file (default audu2014)")
-    p.add_argument("--robot", default=None, help="a robot TOML file (any two-footed URDF) instead of a subject")
-    p.add_argument("--results", type=Path, default=Path("results"), help="results folder (default results/)")
-
-
-def _config(args) -> PostureStageConfig:
-    return PostureStageConfig(
-        spec=_spec(args), grid=GridSpec(args.ap[0], args.ap[1], args.ml[0], args.ml[1], args.step),
-        settings=GridSettings(n_starts=args.starts, seed=args.seed), map_degree=args.degree)
+# studies run by `reproduce`, in order; each is studies/<name>.py with main(results, subject_dir)
+STUDIES = ("fig1_grid", "fig4_joint_maps", "joint_strategies", "fig5_activation_maps", "moment_arms")
+QUICK_GRID = {"ap_min": 0.0, "ap_max": 0.16, "ml_min": -0.08, "ml_max": 0.08, "step": 0.04, "n_starts": 4}
 
 
 def _studies_dir() -> Path:
@@ -57,34 +34,104 @@ def _studies_dir() -> Path:
 
 
 def run_studies(results: Path, subject_dir: Path, names=STUDIES) -> list[Path]:
-    sys.path.insert(0, str(_studies_dir().parent))
+    folder = str(_studies_dir().parent)
+    if folder not in sys.path:
+        sys.path.insert(0, folder)
     written = []
     for name in names:
+        t = time.perf_counter()
         module = importlib.import_module(f"studies.{name}")
-        written += module.main(results, subject_dir)
+        written += [Path(p) for p in module.main(Path(results), Path(subject_dir))]
+        log.info("study %s: %.1f s", name, time.perf_counter() - t)
     return written
 
 
-def cmd_model(args):
-    model = run_model_stage(_spec(args), stage_dir(args.results, _spec(args)))
-    print(json.dumps({"name": model.name, "hash": model.model_hash, "mass_kg": model.total_mass,
-                      "joints": list(model.joint_names), "out": str(stage_dir(args.results, _spec(args)) / "model")},
-                     indent=1))
+# --- options ------------------------------------------------------------------------------------
+
+def _common(p):
+    p.add_argument("--config", default=None,
+                   help="study TOML file or shipped study name (default: the subject's shipped study)")
+    p.add_argument("--subject", default=None,
+                   help="shipped subject (audu2014, nataraj2012) or a subject TOML file (overrides study.subject)")
+    p.add_argument("--robot", default=None, help="a robot TOML file (any two-footed URDF) instead of a subject")
+    p.add_argument("--results", type=Path, default=None, help="results folder (default results/)")
+    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://host:port) to run on a cluster")
 
 
-def cmd_grid(args):
-    res = run_posture_stages(_config(args), args.results, scheduler=args.scheduler, workers=args.workers,
-                             progress=not args.quiet)
-    print(json.dumps(res, indent=1))
+def _grid_opts(p):
+    p.add_argument("--ap", nargs=2, type=float, default=None, metavar=("MIN", "MAX"),
+                   help="AP offsets of the CoM targets from neutral, m (anterior +)")
+    p.add_argument("--ml", nargs=2, type=float, default=None, metavar=("MIN", "MAX"),
+                   help="ML offsets from neutral, m (left +)")
+    p.add_argument("--step", type=float, default=None, help="grid step, m")
+    p.add_argument("--starts", type=int, default=None, help="random starts per point")
+    p.add_argument("--seed", type=int, default=None, help="seed of the random starts")
+    p.add_argument("--degree", type=int, default=None, help="degree of the joint-angle map (seed 002: 2)")
+
+
+def _overrides(args) -> dict:
+    o = {"study": {}, "grid": {}, "maps": {}}
+    for key, attr in (("subject", "subject"), ("workers", "workers"), ("scheduler", "scheduler")):
+        if getattr(args, attr, None) is not None:
+            o["study"][key] = getattr(args, attr)
+    if getattr(args, "results", None) is not None:
+        o["study"]["results"] = str(args.results)
+    if getattr(args, "ap", None):
+        o["grid"]["ap_min"], o["grid"]["ap_max"] = args.ap
+    if getattr(args, "ml", None):
+        o["grid"]["ml_min"], o["grid"]["ml_max"] = args.ml
+    for key, attr in (("step", "step"), ("n_starts", "starts"), ("seed", "seed")):
+        if getattr(args, attr, None) is not None:
+            o["grid"][key] = getattr(args, attr)
+    if getattr(args, "degree", None) is not None:
+        o["maps"]["joint_degree"] = args.degree
+    if getattr(args, "quick", False):
+        o["grid"].update({k: v for k, v in QUICK_GRID.items() if k not in o["grid"]})
+    return {k: v for k, v in o.items() if v}
+
+
+def _config(args) -> dict:
+    study = args.config
+    if study is None:
+        subject = args.subject or "audu2014"
+        study = subject if Path(subject).suffix == "" and not Path(subject).exists() else None
+        try:
+            return load_config(study, _overrides(args))
+        except ConfigError:
+            if study is None:
+                raise
+            return load_config(None, _overrides(args))   # a subject with no shipped study: defaults
+    return load_config(study, _overrides(args))
+
+
+def _stage_cfg(args, cfg):
+    robot = str(Path(args.robot).resolve()) if getattr(args, "robot", None) else None
+    return PostureStageConfig.from_config(cfg, robot)
+
+
+def _run_kwargs(args, cfg):
+    return {"scheduler": cfg["study"]["scheduler"] or None, "workers": cfg["study"]["workers"] or None,
+            "progress": not args.quiet}
+
+
+# --- commands -----------------------------------------------------------------------------------
+
+def _stage_command(upto):
+    def run(args):
+        cfg = _config(args)
+        res = run_posture_stages(_stage_cfg(args, cfg), cfg["study"]["results"], upto=upto, **_run_kwargs(args, cfg))
+        print(json.dumps(res, indent=1))
+    return run
 
 
 def cmd_view(args):
     from .grid import load_grid
-    from .model import human_model, load_robot
     from .viewer import PostureViewer, write_static_html
-    spec = _spec(args)
-    grid = load_grid(stage_dir(args.results, spec) / "postures.json")
-    model = human_model(spec.source) if spec.kind == "human" else load_robot(spec.source)
+    cfg = _config(args)
+    scfg = _stage_cfg(args, cfg)
+    grid = load_grid(stage_dir(cfg["study"]["results"], scfg.spec) / "postures.json")
+    model = scfg.spec.build()
     postures = [p["z"] for p in grid["points"] if p["feasible"]]
     if args.html:
         write_static_html(args.html, model, postures)
@@ -102,61 +149,96 @@ def cmd_view(args):
 
 
 def cmd_reproduce(args):
+    from .report import write_manifest, write_report
     t0 = time.perf_counter()
     cfg = _config(args)
-    if args.quick:
-        cfg = PostureStageConfig(spec=cfg.spec, grid=GridSpec(0.0, 0.16, -0.08, 0.08, 0.04),
-                                 settings=GridSettings(n_starts=4, seed=args.seed), map_degree=cfg.map_degree)
-    res = run_posture_stages(cfg, args.results, scheduler=args.scheduler, workers=args.workers, progress=not args.quiet)
-    written = run_studies(args.results, Path(res["out"]))
+    results = Path(cfg["study"]["results"])
+    timings, summaries, written = {}, [], []
+    scfg = _stage_cfg(args, cfg)
+    res = run_posture_stages(scfg, results, **_run_kwargs(args, cfg))
+    summaries.append(res)
+    timings.update({f"{Path(res['out']).name}/{k}": v for k, v in res["timings_s"].items()})
+    t = time.perf_counter()
+    written += run_studies(results, Path(res["out"]), STUDIES if scfg.spec.kind == "human" else STUDIES[:3])
+    timings["studies"] = time.perf_counter() - t
     if not args.no_html:
         from .grid import load_grid
         from .viewer import write_static_html
+        t = time.perf_counter()
         grid = load_grid(Path(res["out"]) / "postures.json")
-        model = cfg.spec.build()
-        html = args.results / "postures.html"
-        write_static_html(html, model, [p["z"] for p in grid["points"] if p["feasible"]])
+        html = results / "postures.html"
+        write_static_html(html, scfg.spec.build(), [p["z"] for p in grid["points"] if p["feasible"]])
         written.append(html)
-    print(json.dumps({**res, "written": [str(p) for p in written], "total_s": time.perf_counter() - t0}, indent=1))
+        timings["meshcat_page"] = time.perf_counter() - t
+    timings["total"] = time.perf_counter() - t0
+    manifest = write_manifest(results, cfg, summaries, timings, Path(__file__).resolve().parents[1])
+    report = write_report(results, manifest)
+    written += [manifest, report]
+    print(json.dumps({**res, "written": [str(p) for p in written], "total_s": timings["total"]}, indent=1))
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="posturemap", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    ap.add_argument("-v", "--verbose", action="store_true", help="debug output on the console")
     sub = ap.add_subparsers(dest="command", required=True)
 
     def add(name, text):
         return sub.add_parser(name, help=text, description=text)
-    p = add("model", "build a model; writes <results>/<subject>/model/{<name>.urdf,model.json}")
-    _model_args(p)
-    p.set_defaults(func=cmd_model)
-    p = add("grid", "model + posture grid + joint-angle map; reads the subject, writes "
-                                    "<results>/<subject>/{postures.json,joint_angle_map.json/.csv,"
-                                    "joint_angle_fit.csv,map_check.json,map_degree_comparison.csv}")
-    _model_args(p)
-    _grid_args(p)
-    p.set_defaults(func=cmd_grid)
+    p = add("model", "build a model; reads the subject TOML, writes <results>/<subject>/model/{<name>.urdf,model.json}")
+    _common(p)
+    p.set_defaults(func=_stage_command("model"))
+    p = add("grid", "model + posture grid; writes <results>/<subject>/postures.json (per-point cache in .cache/)")
+    _common(p)
+    _grid_opts(p)
+    p.set_defaults(func=_stage_command("grid"))
+    p = add("fit", "grid + CoM->joint-angle map; reads postures.json, writes joint_angle_map.json/.csv, "
+                   "joint_angle_fit.csv, map_check.json, map_degree_comparison.csv")
+    _common(p)
+    _grid_opts(p)
+    p.set_defaults(func=_stage_command("fit"))
+    p = add("statics", "grid + maps + static force sharing + activation map; reads postures.json, writes "
+                       "statics.json/.csv, activation_map.json/.csv")
+    _common(p)
+    _grid_opts(p)
+    p.set_defaults(func=_stage_command("statics"))
     p = add("view", "show the grid postures in meshcat (reads <results>/<subject>/postures.json); "
-                                    "--html FILE writes a self-contained page instead")
-    _model_args(p)
+                    "--html FILE writes a self-contained page instead")
+    _common(p)
     p.add_argument("--html", type=Path, default=None)
     p.set_defaults(func=cmd_view)
-    p = add("reproduce", "every stage and every figure/table into <results>/ "
-                                         "(figures as PNG + CSV, postures.html)")
-    _model_args(p)
-    _grid_args(p)
+    p = add("reproduce", "every stage and every figure/table into <results>/ (PNG + CSV, markdown tables, "
+                         "postures.html, REPORT.md, manifest.json)")
+    _common(p)
+    _grid_opts(p)
     p.add_argument("--quick", action="store_true", help="coarse grid (4 cm) and 4 starts: a fast smoke run")
     p.add_argument("--no-html", action="store_true", help="skip the meshcat HTML page")
     p.set_defaults(func=cmd_reproduce)
     return ap
 
 
+def _setup_logging(args):
+    results = Path(getattr(args, "results", None) or "results")
+    results.mkdir(parents=True, exist_ok=True)
+    log.setLevel(logging.DEBUG)
+    log.handlers.clear()
+    fh = logging.FileHandler(results / "posturemap.log")
+    fh.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+    log.addHandler(fh)
+    console = logging.StreamHandler(sys.stderr)
+    console.setLevel(logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO)
+    log.addHandler(console)
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    _setup_logging(args)
+    log.debug("posturemap %s", " ".join(sys.argv[1:] if argv is None else argv))
     try:
         args.func(args)
-    except (ValueError, FileNotFoundError, NotImplementedError) as exc:
+    except (ValueError, FileNotFoundError, NotImplementedError, RuntimeError) as exc:
+        log.error("posturemap %s: error: %s", args.command, exc)
         print(f"posturemap {args.command}: error: {exc}", file=sys.stderr)
         return 2
     return 0

@@ -4,7 +4,9 @@
 
 Each stage reads only what the stages before it wrote, and each artifact is
 written atomically.  The grid stage caches per point (see
-:mod:`posturemap.grid`), so a rerun with the same inputs reuses everything.
+:mod:`posturemap.grid`) and the statics stage by the hash of its inputs, so a
+rerun with the same inputs reuses everything.  A stage configuration comes
+from a validated study configuration (:mod:`posturemap.config`).
 """
 
 from __future__ import annotations
@@ -15,11 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .artifacts import atomic_write_csv, atomic_write_json, atomic_write_text
+from .artifacts import atomic_write_csv, atomic_write_json, atomic_write_text, input_hash, read_json
 from .grid import GridSettings, GridSpec, ModelSpec, feasible_arrays, load_grid, run_grid
 from .maps import (JOINT_ANGLE_MAP, between_grid_targets, check_map_postures, degree_comparison, fit_joint_angle_map,
                    fit_table)
 from .polymap import save_map, save_map_csv
+from .postures import AcceptanceRule
+from .statics import StaticsSettings
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,11 +34,22 @@ class PostureStageConfig:
     map_degree: int = 2
     activation_degree: int = 3
     compare_degrees: tuple = (1, 2, 3, 4)
+    statics: StaticsSettings = StaticsSettings()
+
+    @classmethod
+    def from_config(cls, cfg: dict, robot: str | None = None) -> "PostureStageConfig":
+        g, m, s = cfg["grid"], cfg["maps"], cfg["statics"]
+        spec = ModelSpec("robot", robot) if robot else ModelSpec("human", cfg["study"]["subject"])
+        return cls(spec=spec, grid=GridSpec(g["ap_min"], g["ap_max"], g["ml_min"], g["ml_max"], g["step"]),
+                   settings=GridSettings(n_starts=g["n_starts"], seed=g["seed"], start_spread=g["start_spread"],
+                                         acceptance=AcceptanceRule(g["max_violation"], g["min_com_height_fraction"])),
+                   map_degree=m["joint_degree"], activation_degree=m["activation_degree"],
+                   statics=StaticsSettings(friction=s["friction"], reserve_weight=s["reserve_weight"],
+                                           reserve_threshold=s["reserve_threshold"]))
 
 
 def stage_dir(results: str | Path, spec: ModelSpec) -> Path:
-    name = Path(spec.source).stem if spec.kind == "robot" else Path(spec.source).stem
-    return Path(results) / name
+    return Path(results) / Path(spec.source).stem
 
 
 def run_model_stage(spec: ModelSpec, out: Path):
@@ -48,21 +63,24 @@ def run_model_stage(spec: ModelSpec, out: Path):
     return model
 
 
-def run_posture_stages(cfg: PostureStageConfig, results: str | Path, *, scheduler=None, workers=None,
-                       progress=False) -> dict:
-    """Model, grid, map fit, export and map checks; returns a summary with timings."""
-    out = stage_dir(results, cfg.spec)
-    timings = {}
-    t = time.perf_counter()
-    model = run_model_stage(cfg.spec, out)
-    timings["model"] = time.perf_counter() - t
+def _check_summary(rows):
+    if not rows:
+        return {"n": 0}
+    return {"n": len(rows), "max_com_error_mm": 1000 * max(r["com_error_m"] for r in rows),
+            "mean_com_error_mm": 1000 * float(np.mean([r["com_error_m"] for r in rows])),
+            "max_closure_position_mm": 1000 * max(r["closure_position_m"] for r in rows),
+            "max_closure_rotation_deg": float(np.degrees(max(r["closure_rotation_rad"] for r in rows)))}
 
-    t = time.perf_counter()
-    grid = run_grid(cfg.spec, out, cfg.grid, cfg.settings, scheduler=scheduler, workers=workers, progress=progress)
-    timings["grid"] = time.perf_counter() - t
 
-    t = time.perf_counter()
-    pmap = fit_joint_angle_map(grid, cfg.map_degree)
+def run_fit_stage(grid: dict, model, out: Path, degree: int = 2, compare_degrees=(1, 2, 3, 4)) -> dict:
+    """Joint-angle map, its export, fit table, map-posture checks and the degree comparison (cached)."""
+    key = input_hash(grid["key"], degree, list(compare_degrees))
+    path = out / "map_check.json"
+    if path.exists() and (out / "joint_angle_map.json").exists():
+        old = read_json(path)
+        if old.get("key") == key:
+            return old
+    pmap = fit_joint_angle_map(grid, degree)
     save_map(pmap, out / "joint_angle_map.json")
     save_map_csv(pmap, out / "joint_angle_map.csv")
     table = fit_table(pmap, model)
@@ -71,28 +89,44 @@ def run_posture_stages(cfg: PostureStageConfig, results: str | Path, *, schedule
     base0 = np.array(grid["neutral"]["z"][:6])
     on_grid = check_map_postures(pmap, model, np.c_[x, y], base0)
     between = check_map_postures(pmap, model, between_grid_targets(grid, model), base0)
-    comparison = degree_comparison(grid, model, cfg.compare_degrees)
-    atomic_write_csv(out / "map_degree_comparison.csv", list(comparison[0].keys()), [list(r.values()) for r in comparison])
+    comparison = degree_comparison(grid, model, compare_degrees)
+    atomic_write_csv(out / "map_degree_comparison.csv", list(comparison[0].keys()),
+                     [list(r.values()) for r in comparison])
+    check = {"key": key, "map": JOINT_ANGLE_MAP, "degree": degree, "on_grid": _check_summary(on_grid),
+             "between_grid": _check_summary(between), "degree_comparison": comparison,
+             "points_on_grid": on_grid, "points_between_grid": between}
+    atomic_write_json(path, check)
+    return check
 
-    def summary(rows):
-        if not rows:
-            return {"n": 0}
-        return {"n": len(rows), "max_com_error_mm": 1000 * max(r["com_error_m"] for r in rows),
-                "mean_com_error_mm": 1000 * float(np.mean([r["com_error_m"] for r in rows])),
-                "max_closure_position_mm": 1000 * max(r["closure_position_m"] for r in rows),
-                "max_closure_rotation_deg": float(np.degrees(max(r["closure_rotation_rad"] for r in rows)))}
 
-    check = {"map": JOINT_ANGLE_MAP, "degree": cfg.map_degree, "on_grid": summary(on_grid),
-             "between_grid": summary(between), "points_on_grid": on_grid, "points_between_grid": between}
-    atomic_write_json(out / "map_check.json", check)
+def run_posture_stages(cfg: PostureStageConfig, results: str | Path, *, scheduler=None, workers=None,
+                       progress=False, upto: str = "statics") -> dict:
+    """Model, grid, joint-angle map and (human models) statics + activation map; a summary with timings.
+
+    ``upto`` stops after "model", "grid", "fit" or "statics".
+    """
+    out = stage_dir(results, cfg.spec)
+    timings = {}
+    t = time.perf_counter()
+    model = run_model_stage(cfg.spec, out)
+    timings["model"] = time.perf_counter() - t
+    result = {"out": str(out), "model_hash": model.model_hash, "timings_s": timings}
+    if upto == "model":
+        return result
+    t = time.perf_counter()
+    grid = run_grid(cfg.spec, out, cfg.grid, cfg.settings, scheduler=scheduler, workers=workers, progress=progress)
+    timings["grid"] = time.perf_counter() - t
+    result["grid_summary"] = grid["summary"]
+    if upto == "grid":
+        return result
+    t = time.perf_counter()
+    check = run_fit_stage(grid, model, out, cfg.map_degree, cfg.compare_degrees)
     timings["maps"] = time.perf_counter() - t
-    result = {"out": str(out), "model_hash": model.model_hash, "grid_summary": grid["summary"],
-              "map_check": {"on_grid": check["on_grid"], "between_grid": check["between_grid"]},
-              "timings_s": timings}
-    if cfg.spec.kind == "human":
+    result["map_check"] = {"on_grid": check["on_grid"], "between_grid": check["between_grid"]}
+    if upto != "fit" and cfg.spec.kind == "human":
         from .activation import run_activation_stage
         t = time.perf_counter()
-        statics = run_activation_stage(grid, model, out, cfg.activation_degree)
+        statics = run_activation_stage(grid, model, out, cfg.activation_degree, cfg.statics)
         timings["statics_and_activation_map"] = time.perf_counter() - t
         result["statics_summary"] = statics["summary"]
     atomic_write_json(out / "stage_summary.json", result)

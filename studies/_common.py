@@ -29,3 +29,27 @@ def savefig(fig, path):
     fig.savefig(tmp, dpi=110, bbox_inches="tight")
     os.replace(tmp, path)
     plt.close(fig)
+
+
+def write_comparison(results, study: str, rows: list[dict]):
+    """Paper-vs-ours rows of one study, collected by posturemap.report into REPORT.md.
+
+    Each row: seed ("002" or "000"), item, paper (the published value, quoted as text), ours, note.
+    """
+    from pathlib import Path
+
+    from posturemap.artifacts import atomic_write_json
+    for r in rows:
+        missing = {"seed", "item", "paper", "ours"} - set(r)
+        if missing:
+            raise ValueError(f"comparison row of {study} lacks {sorted(missing)}")
+    return atomic_write_json(Path(results) / "comparisons" / f"{study}.json", {"study": study, "rows": rows})
+
+
+def write_figure_caption(results, png_name: str, caption: str):
+    """Caption shown under a figure in REPORT.md."""
+    from pathlib import Path
+
+    from posturemap.artifacts import atomic_write_json
+    return atomic_write_json(Path(results) / "comparisons" / f"{png_name}.caption.json",
+                             {"figure": png_name, "caption": caption})

@@ -11,7 +11,7 @@ import numpy as np
 from posturemap.artifacts import atomic_write_csv
 from posturemap.grid import load_grid
 
-from ._common import plt, savefig
+from ._common import plt, savefig, write_comparison, write_figure_caption
 
 
 def main(results: Path, subject_dir: Path) -> list[Path]:
@@ -45,7 +45,23 @@ def main(results: Path, subject_dir: Path) -> list[Path]:
                            ["com_target_x_m", "com_target_y_m", "feasible", "n_accepted", "reason"],
                            [[p["com_target"][0], p["com_target"][1], p["feasible"], p.get("n_accepted", 0),
                              p["reason"] or ""] for p in grid["points"]])
-    return [png, csv]
+    n = grid["neutral"]["com"]
+    cmp_ = write_comparison(results, "fig1_grid", [
+        {"seed": "002", "item": "CoM targets in the grid", "paper": "132", "ours": str(len(grid["points"]))},
+        {"seed": "002", "item": "grid targets with an optimised posture", "paper": "132 (all)",
+         "ours": str(len(feas)), "note": f"{len(infeas)} beyond the toes of our model: reported infeasible, not solved"},
+        {"seed": "002", "item": "neutral CoM, AP from the heels' midpoint", "paper": "5.2 cm",
+         "ours": f"{n[0] * 100:.1f} cm", "note": "Winter segment COMs over the ankle; ankle at 25 % of the foot length"},
+        {"seed": "002", "item": "neutral CoM, ML", "paper": "0.0 cm", "ours": f"{round(n[1] * 100, 1) + 0.0:.1f} cm"},
+        {"seed": "002", "item": "random starts per point", "paper": "40", "ours": str(grid["settings"]["n_starts"])},
+        {"seed": "002", "item": "CoM height acceptance threshold", "paper": "1.3 m",
+         "ours": f"{grid['com_height_threshold']:.3f} m", "note": "0.9 x our neutral CoM height; 1.3 m is above a 1.72-m body's CoM"},
+        {"seed": "002", "item": "constraint acceptance", "paper": "g1, g2 <= 1e-4",
+         "ours": f"all residuals <= {grid['settings']['acceptance']['max_violation']:g}"},
+    ])
+    cap = write_figure_caption(results, "fig1_grid.png", "Seed 002, Figure 1: CoM grid on the base of support "
+                               "(ours; feet outlined, crosses = infeasible targets).")
+    return [png, csv, cmp_, cap]
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ from posturemap.artifacts import atomic_write_csv
 from posturemap.grid import feasible_arrays, load_grid
 from posturemap.polymap import load_map
 
-from ._common import plt, pretty_joint, savefig
+from ._common import plt, pretty_joint, savefig, write_comparison, write_figure_caption
 
 
 def main(results: Path, subject_dir: Path) -> list[Path]:
@@ -51,7 +51,27 @@ def main(results: Path, subject_dir: Path) -> list[Path]:
             for xi, yi, qi, fi in zip(x, y, q, fitted) for name in names]
     csv = atomic_write_csv(results / "fig4_joint_maps.csv",
                            ["com_x_m", "com_y_m", "joint", "optimised_rad", "map_rad"], rows)
-    return [png, csv]
+    from posturemap.artifacts import read_json
+    from posturemap.grid import ModelSpec
+    from posturemap.maps import fit_table
+    check = read_json(subject_dir / "map_check.json")
+    table = fit_table(pmap, ModelSpec(**grid["model"]["spec"]).build())
+    rmse = {n: np.degrees(pmap.fit_stats[n]["rmse"]) for n in names}
+    cmp_ = write_comparison(results, "fig4_joint_maps", [
+        {"seed": "002", "item": "degree of the CoM -> joint-angle map", "paper": "2 (lowest with MSE < 1 %)",
+         "ours": str(pmap.degree), "note": "degree comparison in <subject>/map_degree_comparison.csv"},
+        {"seed": "002", "item": "map fit quality", "paper": "MSE < 1 %",
+         "ours": f"RMSE {min(rmse.values()):.2f}-{max(rmse.values()):.2f} deg; "
+                 f"{sum(r['meets_1_percent'] for r in table)}/{len(table)} joints within 1 % of their range",
+         "note": "'MSE < 1 %' read as RMSE <= 1 % of the joint's range of motion"},
+        {"seed": "002", "item": "map postures: CoM error between grid points", "paper": "not reported",
+         "ours": f"max {check['between_grid'].get('max_com_error_mm', float('nan')):.2f} mm"},
+        {"seed": "002", "item": "map postures: closed-chain violation", "paper": "not reported",
+         "ours": f"max {check['on_grid'].get('max_closure_position_mm', float('nan')):.2f} mm"},
+    ])
+    cap = write_figure_caption(results, "fig4_joint_maps.png", "Seed 002, Figure 4: the 14 joint angles over the "
+                               "CoM grid (ours): optimised postures (*) and the fitted quadratic map (surface).")
+    return [png, csv, cmp_, cap]
 
 
 if __name__ == "__main__":

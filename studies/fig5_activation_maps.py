@@ -13,7 +13,7 @@ import numpy as np
 from posturemap.artifacts import atomic_write_csv, atomic_write_text, read_json
 from posturemap.polymap import load_map
 
-from ._common import plt, savefig
+from ._common import plt, savefig, write_comparison, write_figure_caption
 
 PAPER_HIGH = ("medgas", "semimem", "ercspn", "addmag", "glmed")     # "highest activations across all postures"
 PAPER_LOW_FLAT = ("glmax", "vaslat")                                   # "small and relatively unchanged"
@@ -76,7 +76,22 @@ def main(results: Path, subject_dir: Path) -> list[Path]:
     lines += ["", "Largest reserve torque needed per DOF over the grid (N m): " +
               ", ".join(f"{j} {v:.1f}" for j, v in sorted(worst.items(), key=lambda t: -t[1]) if v > 0.05), ""]
     md = atomic_write_text(results / "statics_summary.md", "\n".join(lines) + "\n")
-    return [png, csv, md]
+    top = [n for n, _ in sorted(zip(names, mean), key=lambda t: -t[1])[:6]]
+    flat = [n for n, r in zip(names, spread) if r < 0.2]
+    cmp_ = write_comparison(results, "fig5_activation_maps", [
+        {"seed": "002", "item": "muscles with the highest activations", "paper":
+         "plantarflexors (MEDGAS), SEMIMEM, ESPINAE, AMAG1, GMED1", "ours": ", ".join(top)},
+        {"seed": "002", "item": "small and relatively unchanged activations", "paper": "GMAX1, VASLAT",
+         "ours": ", ".join(flat) if flat else "none flat (range < 0.2) over the grid",
+         "note": "our activations saturate where the scaled muscles run out of strength"},
+        {"seed": "002", "item": "postures held by the muscles without reserve torques", "paper": "not reported",
+         "ours": f"{s['n_holdable']} of {s['n_postures']} (threshold {statics['settings']['reserve_threshold']} N m)"},
+        {"seed": "002", "item": "degree of the CoM -> activation map", "paper": "3 (10 coefficients)",
+         "ours": f"{pmap.degree} ({len(pmap.basis)} coefficients)"},
+    ])
+    cap = write_figure_caption(results, "fig5_activation_maps.png", "Seed 002, Figure 5: the 16 static activations "
+                               "over the CoM grid (ours) and the cubic activation map (surface, clipped to [0, 1]).")
+    return [png, csv, md, cmp_, cap]
 
 
 if __name__ == "__main__":

@@ -14,7 +14,6 @@ angle_deg, moment_arm_m, musculotendon_length_m, normalized_fiber_length).
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
 import matplotlib
@@ -53,43 +52,48 @@ def sweep(muscles, model, name, joint):
     return np.array(rows)
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--subject", default="audu2014")
-    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "results")
-    args = parser.parse_args(argv)
-    model = human_model(args.subject)
+def main(results: Path, subject_dir: Path) -> list[Path]:
+    """Sweep every muscle's moment arms for the subject named by ``subject_dir``; PNG + CSV into ``results``."""
+    from posturemap.artifacts import atomic_write_csv
+
+    from ._common import savefig, write_figure_caption
+    model = human_model(Path(subject_dir).name)
     muscles = MuscleSet(model, model.subject.strength_scale)
     joints = crossed_joints(muscles, model, np.random.default_rng(0))
-    args.out.mkdir(parents=True, exist_ok=True)
-
     keys = [n[:-2] for n in MUSCLE_NAMES if n.endswith("_r")]
     fig, axes = plt.subplots(2, 5, figsize=(20, 8), sharey=True)
-    with open(args.out / "moment_arms.csv", "w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(["muscle", "joint", "angle_deg", "moment_arm_m", "musculotendon_length_m",
-                         "normalized_fiber_length"])
-        for ax, key in zip(axes.ravel(), keys):
-            for side, style in (("r", "-"), ("l", "--")):
-                name = f"{key}_{side}"
-                for c, joint in enumerate(joints[name]):
-                    data = sweep(muscles, model, name, joint)
-                    writer.writerows([name, joint, *(f"{v:.9g}" for v in row)] for row in data)
-                    label = joint.removesuffix("_" + side) if side == "r" else None
-                    ax.plot(data[:, 0], 100 * data[:, 1], style, color=f"C{c}", label=label)
-            ax.axhline(0.0, color="0.7", lw=0.8)
-            ax.set_title(key)
-            ax.set_xlabel("joint angle (deg)")
-            ax.legend(fontsize=7)
-            ax.grid(alpha=0.3)
+    rows = []
+    for ax, key in zip(axes.ravel(), keys):
+        for side, style in (("r", "-"), ("l", "--")):
+            name = f"{key}_{side}"
+            for c, joint in enumerate(joints[name]):
+                data = sweep(muscles, model, name, joint)
+                rows += [[name, joint, *(float(v) for v in row)] for row in data]
+                label = joint.removesuffix("_" + side) if side == "r" else None
+                ax.plot(data[:, 0], 100 * data[:, 1], style, color=f"C{c}", label=label)
+        ax.axhline(0.0, color="0.7", lw=0.8)
+        ax.set_title(key)
+        ax.set_xlabel("joint angle (deg)")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
     for ax in axes[:, 0]:
         ax.set_ylabel("moment arm -dl/dq (cm)")
     fig.suptitle(f"posturemap muscle moment arms, subject {model.subject.name} (solid right, dashed left; "
                  "each joint swept alone from upright)")
     fig.tight_layout()
-    fig.savefig(args.out / "moment_arms.png", dpi=110)
-    print(f"wrote {args.out / 'moment_arms.png'} and {args.out / 'moment_arms.csv'}")
+    png = Path(results) / "moment_arms.png"
+    savefig(fig, png)
+    csv_path = atomic_write_csv(Path(results) / "moment_arms.csv",
+                                ["muscle", "joint", "angle_deg", "moment_arm_m", "musculotendon_length_m",
+                                 "normalized_fiber_length"], rows)
+    cap = write_figure_caption(results, "moment_arms.png", "Muscle moment arms (-dl/dq by automatic "
+                               "differentiation) against joint angle, every muscle about every joint it crosses.")
+    return [png, csv_path, cap]
 
 
 if __name__ == "__main__":
-    main()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--subject", default="audu2014")
+    parser.add_argument("--results", type=Path, default=Path("results"))
+    a = parser.parse_args()
+    print(main(a.results, a.results / a.subject))

@@ -13,17 +13,23 @@ def test_reproduce_quick_writes_figures_and_maps(tmp_path, capsys):
     assert main(["-q", "reproduce", "--quick", "--results", str(tmp_path), "--workers", "2"]) == 0
     out = json.loads(capsys.readouterr().out)
     for name in ("fig1_grid.png", "fig1_grid.csv", "fig4_joint_maps.png", "fig4_joint_maps.csv",
-                 "joint_strategies.md", "postures.html"):
+                 "joint_strategies.md", "fig5_activation_maps.png", "statics_summary.md", "moment_arms.png",
+                 "postures.html", "REPORT.md", "manifest.json", "posturemap.log"):
         assert (tmp_path / name).stat().st_size > 0, name
     sub = tmp_path / "audu2014"
     for name in ("postures.json", "joint_angle_map.json", "joint_angle_map.csv", "joint_angle_fit.csv",
-                 "map_check.json", "map_degree_comparison.csv", "model/audu2014.urdf"):
+                 "map_check.json", "map_degree_comparison.csv", "model/audu2014.urdf", "statics.json",
+                 "activation_map.json"):
         assert (sub / name).exists(), name
     assert out["grid_summary"]["n_feasible"] > 0
     # a rerun with nothing changed reuses the grid
     assert main(["-q", "reproduce", "--quick", "--results", str(tmp_path), "--no-html"]) == 0
     again = json.loads(capsys.readouterr().out)
     assert again["grid_summary"] == out["grid_summary"]
+    report = (tmp_path / "REPORT.md").read_text()
+    assert "| neutral CoM, AP from the heels' midpoint | 5.2 cm |" in report and "![" in report
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert manifest["packages"]["casadi"] and manifest["config_hash"] and manifest["timings_s"]["total"] > 0
 
 
 def test_console_script_help():
@@ -33,7 +39,8 @@ def test_console_script_help():
 
 @pytest.mark.parametrize("args, words", [
     (["model", "--subject", "nobody"], "no shipped subject"),
-    (["grid", "--step", "0", "--subject", "audu2014"], "step"),
+    (["grid", "--step", "0", "--subject", "audu2014"], "grid.step"),
+    (["grid", "--config", "nowhere.toml"], "cannot read study file"),
 ])
 def test_bad_input_exits_with_a_clear_error(tmp_path, capsys, args, words):
     assert main(args + ["--results", str(tmp_path)]) == 2

@@ -1,0 +1,119 @@
+"""Study configuration: TOML files with typed, range-checked keys; command-line values override them.
+
+A study file has one table per stage.  Every key is declared below with its
+type, allowed range and unit; an unknown key, a wrong type or a value outside
+its range is reported with the key's full name and the allowed range, before
+anything runs.  Shipped defaults: ``posturemap/data/study_<subject>.toml``.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from importlib import resources
+from pathlib import Path
+
+from .artifacts import input_hash
+
+# section -> key -> (type, minimum, maximum, unit, default, description)
+SCHEMA = {
+    "study": {
+        "subject": (str, None, None, "", "audu2014", "shipped subject name or subject TOML path"),
+        "results": (str, None, None, "", "results", "results folder"),
+        "workers": (int, 0, 64, "processes", 0, "local worker processes (0: all cores)"),
+        "scheduler": (str, None, None, "", "", "Dask scheduler address; empty for local processes"),
+    },
+    "grid": {
+        "ap_min": (float, -0.5, 0.5, "m", 0.0, "most posterior CoM target, offset from neutral"),
+        "ap_max": (float, -0.5, 0.5, "m", 0.22, "most anterior CoM target, offset from neutral"),
+        "ml_min": (float, -0.5, 0.5, "m", -0.10, "rightmost CoM target (left +), offset from neutral"),
+        "ml_max": (float, -0.5, 0.5, "m", 0.10, "leftmost CoM target, offset from neutral"),
+        "step": (float, 0.001, 0.5, "m", 0.02, "grid spacing"),
+        "n_starts": (int, 1, 1000, "", 40, "random starts per grid point"),
+        "seed": (int, 0, 2**31 - 1, "", 2014, "seed of the random starts"),
+        "start_spread": (float, 0.01, 1.0, "fraction", 0.3, "start spread, fraction of half the joint range"),
+        "max_violation": (float, 1e-12, 1e-2, "m or rad", 1e-4, "acceptance: largest constraint residual"),
+        "min_com_height_fraction": (float, 0.5, 1.0, "fraction", 0.9, "acceptance: CoM height / neutral"),
+    },
+    "maps": {
+        "joint_degree": (int, 1, 6, "", 2, "degree of the CoM -> joint-angle map (seed 002: 2)"),
+        "activation_degree": (int, 1, 6, "", 3, "degree of the CoM -> activation map (seed 002: 3)"),
+    },
+    "statics": {
+        "friction": (float, 0.05, 2.0, "", 0.8, "foot-floor friction coefficient"),
+        "reserve_weight": (float, 1e-3, 1e6, "1/(N m)^2", 10.0, "reserve torque penalty"),
+        "reserve_threshold": (float, 0.0, 100.0, "N m", 1.0, "largest reserve of a holdable posture"),
+    },
+}
+
+
+class ConfigError(ValueError):
+    """A study configuration key that is unknown, mistyped or out of range."""
+
+
+def defaults() -> dict:
+    return {sec: {k: spec[4] for k, spec in keys.items()} for sec, keys in SCHEMA.items()}
+
+
+def _check(section: str, key: str, value):
+    if section not in SCHEMA:
+        raise ConfigError(f"unknown section [{section}]; sections are {', '.join(SCHEMA)}")
+    if key not in SCHEMA[section]:
+        raise ConfigError(f"unknown key {section}.{key}; keys of [{section}] are {', '.join(SCHEMA[section])}")
+    typ, lo, hi, unit, _, what = SCHEMA[section][key]
+    if typ is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, typ) or isinstance(value, bool):
+        raise ConfigError(f"{section}.{key} ({what}) must be a {typ.__name__}"
+                          f"{' in ' + unit if unit else ''}, got {value!r}")
+    if lo is not None and not (lo <= value <= hi):
+        raise ConfigError(f"{section}.{key} = {value} {unit} is outside the allowed range [{lo}, {hi}] {unit} ({what})")
+    return value
+
+
+def merge(base: dict, overrides: dict) -> dict:
+    out = copy.deepcopy(base)
+    for section, values in overrides.items():
+        if not isinstance(values, dict):
+            raise ConfigError(f"[{section}] must be a table of keys, got {values!r}")
+        for key, value in values.items():
+            out.setdefault(section, {})[key] = _check(section, key, value)
+    return out
+
+
+def validate(cfg: dict) -> dict:
+    cfg = merge(defaults(), cfg)
+    g = cfg["grid"]
+    if g["ap_max"] < g["ap_min"] or g["ml_max"] < g["ml_min"]:
+        raise ConfigError(f"grid ranges need min <= max: ap [{g['ap_min']}, {g['ap_max']}], "
+                          f"ml [{g['ml_min']}, {g['ml_max']}]")
+    return cfg
+
+
+def load_config(path: str | Path | None = None, overrides: dict | None = None) -> dict:
+    """Defaults <- the file (a path, or a shipped name like ``audu2014``) <- ``overrides``."""
+    data = {}
+    if path is not None:
+        p = Path(path)
+        if not p.exists() and not p.suffix:
+            shipped = resources.files("posturemap") / "data" / f"study_{path}.toml"
+            if not shipped.is_file():
+                raise ConfigError(f"no study file {path!r} and no shipped study of that name")
+            text = shipped.read_text()
+        else:
+            try:
+                text = p.read_text()
+            except OSError as exc:
+                raise ConfigError(f"cannot read study file {p}: {exc}") from exc
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"study file {path} is not valid TOML: {exc}") from exc
+    cfg = validate(merge(defaults(), data))
+    if overrides:
+        cfg = validate(merge(cfg, overrides))
+    return cfg
+
+
+def config_hash(cfg: dict) -> str:
+    return input_hash(cfg)
