@@ -53,13 +53,18 @@ def main():
     slsqp = slsqp_solver(solver)
     settings = GridSettings()
     offsets = [(0.10, 0.04), (0.04, -0.08), (0.16, 0.10), (0.0, 0.0), (0.18, -0.02)][: args.points]
-    t_ipopt, t_slsqp, ok_ipopt, ok_slsqp = [], [], 0, 0
+    sqp = PostureSolver(model, method="sqp")
+    t_ipopt, t_slsqp, t_sqp, ok_ipopt, ok_slsqp, ok_sqp, same = [], [], [], 0, 0, 0, 0
     for k, (ax, ml) in enumerate(offsets):
         target = neutral.com[:2] + [ax, ml]
         for z0 in point_starts(model, neutral.z, settings, k, ml, k):
             sol = solver.solve(target, z0)
             t_ipopt.append(sol.time)
             ok_ipopt += sol.success and sol.max_violation < 1e-4
+            alt = sqp.solve(target, z0)
+            t_sqp.append(alt.time)
+            ok_sqp += alt.success and alt.max_violation < 1e-4
+            same += bool(alt.success and sol.success and abs(alt.objective - sol.objective) < 1e-8)
             res, dt = slsqp(target, z0)
             t_slsqp.append(dt)
             viol = np.max(np.abs(solver.constraints(res.x, target)))
@@ -70,6 +75,9 @@ def main():
     print(f"IPOPT  median per solve: {mi * 1000:.2f} ms  ({ok_ipopt}/{n} accepted)   target <= 5 ms")
     print(f"SLSQP  median per solve: {ms * 1000:.2f} ms  ({ok_slsqp}/{n} accepted)")
     print(f"ratio SLSQP / IPOPT (median): {ms / mi:.1f}x   target >= 10x")
+    mq = np.median(t_sqp)
+    print(f"CasADi sqpmethod + qrqp (PostureSolver(method='sqp')): {mq * 1000:.2f} ms ({ok_sqp}/{n} accepted, "
+          f"{same} at the same optimum as IPOPT); ratio SLSQP / sqp: {ms / mq:.1f}x")
     if not args.no_grid:
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()

@@ -74,7 +74,13 @@ class PostureSolver:
     """IPOPT solver of the posture NLP for one model, built once and reused."""
 
     def __init__(self, model: StandingModel, *, tol: float = 1e-10, max_iter: int = 300,
-                 reference_joints: np.ndarray | None = None):
+                 reference_joints: np.ndarray | None = None, method: str = "ipopt"):
+        """``method``: "ipopt" (interior point, MUMPS; the default) or "sqp" (CasADi's sqpmethod with
+        its active-set QP solver qrqp: fewer, cheaper iterations at this size, about 4x faster per
+        solve, but without IPOPT's robustness from far starts)."""
+        if method not in ("ipopt", "sqp"):
+            raise ValueError(f"method must be 'ipopt' or 'sqp', got {method!r}")
+        self.method = method
         self.model = model
         kin = model.kin
         z = kin.z
@@ -92,10 +98,16 @@ class PostureSolver:
         self.n_constraints = int(self.g_expr.numel())
         self._g = ca.Function("g", [z, target], [self.g_expr])
         self._f = ca.Function("f", [z], [objective])
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": tol,
-                "ipopt.max_iter": max_iter, "ipopt.constr_viol_tol": 1e-10}
         self.nlp = {"x": z, "p": target, "f": objective, "g": self.g_expr}
-        self.solver = ca.nlpsol("posture", "ipopt", self.nlp, opts)
+        if method == "ipopt":
+            opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": tol,
+                    "ipopt.max_iter": max_iter, "ipopt.constr_viol_tol": 1e-10}
+            self.solver = ca.nlpsol("posture", "ipopt", self.nlp, opts)
+        else:
+            opts = {"qpsol": "qrqp", "print_time": False, "print_header": False, "print_iteration": False,
+                    "print_status": False, "max_iter": max_iter, "tol_du": tol, "tol_pr": tol, "error_on_fail": False,
+                    "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False}}
+            self.solver = ca.nlpsol("posture", "sqpmethod", self.nlp, opts)
         self.lbx, self.ubx = self.variable_bounds()
         self.lbg = np.zeros(self.n_constraints)
 
@@ -117,8 +129,10 @@ class PostureSolver:
         z = np.array(sol["x"]).ravel()
         g = np.array(self._g(z, com_target)).ravel()
         bound_violation = float(max(0.0, np.max(self.lbx - z), np.max(z - self.ubx)))
+        status = stats["return_status"]
+        success = status in _SUCCESS if self.method == "ipopt" else bool(stats.get("success", False))
         return PostureSolution(
-            status=stats["return_status"], success=stats["return_status"] in _SUCCESS,
+            status=status, success=success,
             objective=float(sol["f"]), z=z, com=self.model.com(z),
             max_violation=max(float(np.max(np.abs(g))), bound_violation),
             iterations=int(stats.get("iter_count", -1)), time=elapsed)

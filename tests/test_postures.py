@@ -91,3 +91,14 @@ def test_unreachable_target_does_not_report_success(human, human_neutral, human_
     # check, not the NLP, is what rejects statically impossible targets)
     sol = human_solver.solve([1.2, 0.0], human_neutral.z)
     assert not (sol.success and sol.max_violation < 1e-4)
+
+
+def test_sqp_method_finds_the_same_optimum(human, human_neutral, human_solver, rng):
+    sqp = PostureSolver(human, method="sqp")
+    target = human_neutral.com[:2] + [0.08, -0.04]
+    for z0 in random_starts(human, human_neutral.z, 3, rng):
+        a, b = human_solver.solve(target, z0), sqp.solve(target, z0)
+        assert a.success and b.success and b.max_violation < 1e-8
+        assert b.objective == pytest.approx(a.objective, abs=1e-8)
+    with pytest.raises(ValueError, match="method"):
+        PostureSolver(human, method="newton")
