@@ -177,6 +177,22 @@ def cmd_reproduce(args):
     print(json.dumps({**res, "written": [str(p) for p in written], "total_s": timings["total"]}, indent=1))
 
 
+def cmd_export(args):
+    from .pipeline import run_export_stage
+    cfg = _config(args)
+    scfg = _stage_cfg(args, cfg)
+    out = stage_dir(cfg["study"]["results"], scfg.spec)
+    written = run_export_stage(out, cfg["study"]["subject"])
+    print(json.dumps({"written": [str(p) for p in written]}, indent=1))
+
+
+def cmd_replay(args):
+    from .replay import main as replay_main
+    code = replay_main(args.replay_args)
+    if code:
+        raise SystemExit(code)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="posturemap", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -208,6 +224,14 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     p.add_argument("--html", type=Path, default=None)
     p.set_defaults(func=cmd_view)
+    p = add("export", "the posture follower for embedded use; reads <results>/<subject>/activation_map.json and "
+                      "the subject's channel table, writes <results>/<subject>/export/posture_follower.{json,h,c}")
+    _common(p)
+    p.set_defaults(func=cmd_export)
+    p = sub.add_parser("replay", add_help=False, help="read a stimulator log (CSV or JSON lines) back; "
+                       "'posturemap replay --help' for its options")
+    p.add_argument("replay_args", nargs=argparse.REMAINDER)
+    p.set_defaults(func=cmd_replay)
     p = add("reproduce", "every stage and every figure/table into <results>/ (PNG + CSV, markdown tables, "
                          "postures.html, REPORT.md, manifest.json)")
     _common(p)
@@ -232,9 +256,13 @@ def _setup_logging(args):
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] == "replay":       # its own parser: every option goes to posturemap.replay
+        from .replay import main as replay_main
+        return replay_main(argv[1:])
     args = build_parser().parse_args(argv)
     _setup_logging(args)
-    log.debug("posturemap %s", " ".join(sys.argv[1:] if argv is None else argv))
+    log.debug("posturemap %s", " ".join(argv))
     try:
         args.func(args)
     except (ValueError, FileNotFoundError, NotImplementedError, RuntimeError) as exc:

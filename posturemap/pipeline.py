@@ -136,3 +136,22 @@ def run_posture_stages(cfg: PostureStageConfig, results: str | Path, *, schedule
 def load_stage(results: str | Path, spec: ModelSpec):
     out = stage_dir(results, spec)
     return load_grid(out / "postures.json"), out
+
+
+def run_export_stage(out: Path, subject) -> list[Path]:
+    """The posture follower (activation map -> channel pulse widths) as a versioned JSON file and C.
+
+    Reads ``<out>/activation_map.json``; writes ``<out>/export/posture_follower.json`` and
+    ``<out>/export/posture_follower.{h,c}``.
+    """
+    from .export_c import PostureFollowerExport, save_export, write_c
+    from .polymap import load_map
+    from .stimulator import table_for_subject
+    pmap = load_map(Path(out) / "activation_map.json", expected_kind="activation_map")
+    export = PostureFollowerExport.from_map(pmap, table_for_subject(subject))
+    folder = Path(out) / "export"
+    folder.mkdir(parents=True, exist_ok=True)
+    save_export(export, folder / "posture_follower.json")
+    written = [folder / "posture_follower.json"]
+    written += [Path(p) for p in write_c(export, folder, "pm_follower")]
+    return written
