@@ -54,10 +54,17 @@ class Channel:
         return np.clip((pw - self.threshold_us) / (self.saturation_us - self.threshold_us), 0.0, 1.0)
 
     def pulse_width_for(self, recruitment):
-        """Smallest pulse width within [pw_min, pw_max] giving at least ``recruitment`` (clipped)."""
+        """Smallest pulse width within [pw_min, pw_max] giving at least ``recruitment`` (clipped).
+
+        ``recruitment`` is first clipped to [0, 1].  r <= 0 needs no stimulation above the standing
+        minimum: pw_min (not threshold_us, which would recruit nothing yet stimulate more).  Otherwise
+        ``threshold + r (saturation - threshold)`` clipped to [pw_min, pw_max] (pw_max when r is out
+        of the channel's reach).  NaN stays NaN (the :class:`~posturemap.stimulator.Stimulator` flags
+        it).  A scalar in gives a scalar out.
+        """
         r = np.clip(np.asarray(recruitment, dtype=float), 0.0, 1.0)
-        pw = self.threshold_us + r * (self.saturation_us - self.threshold_us)
-        return np.clip(pw, self.pw_min_us, self.pw_max_us)
+        pw = np.clip(self.threshold_us + r * (self.saturation_us - self.threshold_us), self.pw_min_us, self.pw_max_us)
+        return np.where(r <= 0.0, self.pw_min_us, pw)[()]
 
     def pulse_width_from_normalised(self, w):
         """Seed 000's normalised stimulation: 0 = standing minimum, 1 = maximum."""

@@ -161,6 +161,11 @@ def cmd_reproduce(args):
     t = time.perf_counter()
     written += run_studies(results, Path(res["out"]), STUDIES if scfg.spec.kind == "human" else STUDIES[:3])
     timings["studies"] = time.perf_counter() - t
+    if scfg.spec.kind == "human":
+        from .pipeline import run_export_stage
+        t = time.perf_counter()
+        written += run_export_stage(Path(res["out"]), cfg["study"]["subject"])
+        timings["export"] = time.perf_counter() - t
     if not args.no_html:
         from .grid import load_grid
         from .viewer import write_static_html

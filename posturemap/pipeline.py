@@ -141,17 +141,19 @@ def load_stage(results: str | Path, spec: ModelSpec):
 def run_export_stage(out: Path, subject) -> list[Path]:
     """The posture follower (activation map -> channel pulse widths) as a versioned JSON file and C.
 
-    Reads ``<out>/activation_map.json``; writes ``<out>/export/posture_follower.json`` and
-    ``<out>/export/posture_follower.{h,c}``.
+    Reads ``<out>/activation_map.json``; writes ``<out>/export/posture_follower.json``,
+    ``pm_follower.{h,c}``, its safety layer ``pm_follower_safety.{h,c}`` and a test harness.
     """
     from .export_c import PostureFollowerExport, save_export, write_c
     from .polymap import load_map
-    from .stimulator import table_for_subject
+    from .stimulator import Stimulator, table_for_subject
     pmap = load_map(Path(out) / "activation_map.json", expected_kind="activation_map")
-    export = PostureFollowerExport.from_map(pmap, table_for_subject(subject))
+    table = table_for_subject(subject)
+    export = PostureFollowerExport.from_map(pmap, table)
     folder = Path(out) / "export"
     folder.mkdir(parents=True, exist_ok=True)
     save_export(export, folder / "posture_follower.json")
     written = [folder / "posture_follower.json"]
-    written += [Path(p) for p in write_c(export, folder, "pm_follower")]
+    # the C safety layer (clip, rate limit, baseline on bad or missing input, watchdog) goes with it
+    written += [Path(p) for p in write_c(export, folder, "pm_follower", stimulator=Stimulator(table))]
     return written

@@ -19,7 +19,8 @@ def test_reproduce_quick_writes_figures_and_maps(tmp_path, capsys):
     sub = tmp_path / "audu2014"
     for name in ("postures.json", "joint_angle_map.json", "joint_angle_map.csv", "joint_angle_fit.csv",
                  "map_check.json", "map_degree_comparison.csv", "model/audu2014.urdf", "statics.json",
-                 "activation_map.json"):
+                 "activation_map.json", "export/posture_follower.json", "export/pm_follower.c",
+                 "export/pm_follower_safety.c"):
         assert (sub / name).exists(), name
     assert out["grid_summary"]["n_feasible"] > 0
     # a rerun with nothing changed reuses the grid
@@ -45,3 +46,16 @@ def test_console_script_help():
 def test_bad_input_exits_with_a_clear_error(tmp_path, capsys, args, words):
     assert main(args + ["--results", str(tmp_path)]) == 2
     assert words in capsys.readouterr().err
+
+
+def test_replay_subcommand_reads_a_log(tmp_path, capsys):
+    from posturemap.stimulator import CsvSink, Stimulator, table_for_subject
+    table = table_for_subject("nataraj2012")
+    log = tmp_path / "stim.csv"
+    with Stimulator(table, sinks=[CsvSink(log)]) as stim:
+        for k in range(10):
+            stim.step(0.05 * k, table.pw_max if k % 2 else None)
+    assert main(["replay", str(log), "--check", "nataraj2012", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["violations"] == 0
+    assert main(["replay", str(tmp_path / "missing.csv")]) == 2

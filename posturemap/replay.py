@@ -1,0 +1,213 @@
+"""Read a stimulation log back, check it, and replay it: ``posturemap replay LOG``.
+
+Logs are written by :class:`posturemap.stimulator.CsvSink` (header
+``t_s,seq,flags,flag_names,<channel>_us...``) and
+:class:`posturemap.stimulator.JsonlSink` (a header object with the schema and
+channel names, then one object per frame); both hold exact float values, so a
+log reads back into the very frames that were sent.  A final line without its
+newline (an interrupted run) is dropped and reported as ``truncated``; any
+other malformed line is an error naming the line.
+
+The command prints a summary (frames, duration, sequence gaps, flag counts,
+per-channel pulse-width range), can check every frame against a subject's
+channel limits and a rate limit (``--check``, ``--rate-limit``; exit status 1
+on a violation), and can stream the frames again to a loopback UDP port in
+the stimulator's frame format (``--udp PORT``, at ``--speed`` times real time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .stimulator import (CSV_FIXED_COLUMNS, LOG_SCHEMA, LOG_SCHEMA_VERSION, Flag, Frame, UdpSink, flag_names,
+                         table_for_subject)
+
+
+class LogError(ValueError):
+    """A log file that cannot be read as stimulator frames."""
+
+
+@dataclasses.dataclass
+class StimLog:
+    channel_names: tuple
+    frames: list
+    format: str
+    truncated: bool = False
+
+    def __iter__(self):
+        return iter(self.frames)
+
+    def __len__(self):
+        return len(self.frames)
+
+    def __getitem__(self, i):
+        return self.frames[i]
+
+    def pulse_widths(self) -> np.ndarray:
+        return np.array([f.pulse_widths_us for f in self.frames]).reshape(-1, len(self.channel_names))
+
+
+def _flags(value, names, where):
+    flags = Flag(int(value))
+    if sorted(flag_names(flags)) != sorted(n for n in names if n):
+        raise LogError(f"{where}: flags {int(value)} do not match flag names {names}")
+    return flags
+
+
+def _parse_csv(lines, path):
+    header = lines[0].split(",")
+    k = len(CSV_FIXED_COLUMNS)
+    if tuple(header[:k]) != CSV_FIXED_COLUMNS or not all(h.endswith("_us") for h in header[k:]) or len(header) == k:
+        raise LogError(f"{path}: not a stimulator CSV log (header {lines[0][:80]!r})")
+    names = tuple(h[:-3] for h in header[k:])
+    frames = []
+    for i, line in enumerate(lines[1:], start=2):
+        cells = line.split(",")
+        if len(cells) != len(header):
+            raise LogError(f"{path}:{i}: {len(cells)} fields, expected {len(header)}")
+        try:
+            frames.append(Frame(float(cells[0]), int(cells[1]), tuple(float(c) for c in cells[k:]),
+                                _flags(cells[2], cells[3].split("|"), f"{path}:{i}")))
+        except ValueError as exc:
+            raise LogError(f"{path}:{i}: {exc}") from None
+    return names, frames
+
+
+def _parse_jsonl(lines, path):
+    try:
+        head = json.loads(lines[0])
+    except json.JSONDecodeError as exc:
+        raise LogError(f"{path}:1: not JSON: {exc}") from None
+    if not isinstance(head, dict) or head.get("schema") != LOG_SCHEMA:
+        schema = head.get("schema") if isinstance(head, dict) else None
+        raise LogError(f"{path}: not a stimulator log (schema {schema!r})")
+    if head.get("schema_version") != LOG_SCHEMA_VERSION:
+        raise LogError(f"{path}: unsupported log schema_version {head.get('schema_version')!r}")
+    names = tuple(head["channels"])
+    frames = []
+    for i, line in enumerate(lines[1:], start=2):
+        try:
+            r = json.loads(line)
+            pw = tuple(float(p) for p in r["pw_us"])
+            if len(pw) != len(names):
+                raise LogError(f"{path}:{i}: {len(pw)} pulse widths for {len(names)} channels")
+            frames.append(Frame(float(r["t"]), int(r["seq"]), pw, _flags(r["flags"], r["flag_names"], f"{path}:{i}")))
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+            if isinstance(exc, LogError):
+                raise
+            raise LogError(f"{path}:{i}: bad frame record: {exc!r}") from None
+    return names, frames
+
+
+def read_log(path) -> StimLog:
+    """Frames of a CSV or JSON-lines stimulator log (format recognised from the content)."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise LogError(f"cannot read log {path}: {exc}") from exc
+    lines = text.split("\n")
+    truncated = lines[-1] != ""        # a last line without newline was cut off mid-write
+    lines = [ln for ln in lines[:-1] if ln.strip()]
+    if not lines:
+        raise LogError(f"{path}: empty log (no header)")
+    fmt = "jsonl" if lines[0].lstrip().startswith("{") else "csv"
+    names, frames = (_parse_jsonl if fmt == "jsonl" else _parse_csv)(lines, path)
+    return StimLog(names, frames, fmt, truncated)
+
+
+def summarise(log: StimLog) -> dict:
+    pw = log.pulse_widths()
+    seqs = [f.seq for f in log.frames]
+    gaps = sum(((b - a) % 2**32) - 1 for a, b in zip(seqs, seqs[1:]))
+    counts = {f.name: sum(1 for fr in log.frames if fr.flags & f) for f in Flag if f.value}
+    return {"format": log.format, "frames": len(log), "truncated": log.truncated,
+            "t_start_s": log.frames[0].t if log.frames else None, "t_end_s": log.frames[-1].t if log.frames else None,
+            "seq_gaps": gaps, "flag_counts": {k: v for k, v in counts.items() if v},
+            "channels": {n: {"min_us": float(pw[:, j].min()), "max_us": float(pw[:, j].max())} if len(log) else {}
+                         for j, n in enumerate(log.channel_names)}}
+
+
+def check_log(log: StimLog, table=None, rate_limit_us_per_frame=None) -> list:
+    """Violations of the channel limits and of the rate limit (empty when the log is safe)."""
+    out, pw = [], log.pulse_widths()
+    if table is not None:
+        if tuple(table.names) != tuple(log.channel_names):
+            return [f"log channels {log.channel_names} differ from the table's {table.names}"]
+        for i, j in zip(*np.nonzero((pw < table.pw_min) | (pw > table.pw_max))):
+            out.append(f"frame {log[i].seq} t={log[i].t}: {log.channel_names[j]} = {pw[i, j]} us outside "
+                       f"[{table.pw_min[j]}, {table.pw_max[j]}]")
+    if rate_limit_us_per_frame is not None and len(log) > 1:
+        step = np.abs(np.diff(pw, axis=0))
+        for i, j in zip(*np.nonzero(step > rate_limit_us_per_frame + 1e-9)):
+            out.append(f"frame {log[i + 1].seq}: {log.channel_names[j]} changed by {step[i, j]} us "
+                       f"> {rate_limit_us_per_frame} us")
+    return out
+
+
+def replay_udp(log: StimLog, port: int, speed: float = 1.0, host: str = "127.0.0.1") -> int:
+    """Send the frames to a loopback port, paced at ``speed`` x real time (0: as fast as possible)."""
+    sink = UdpSink(port, host)
+    sink.start(log.channel_names)
+    t0, w0 = (log.frames[0].t if log.frames else 0.0), time.monotonic()
+    try:
+        for f in log.frames:
+            if speed > 0:
+                time.sleep(max(0.0, w0 + (f.t - t0) / speed - time.monotonic()))
+            sink.write(f)
+    finally:
+        sink.close()
+    return sink.sent
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="posturemap replay", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("log", type=Path, help="a stimulator log (.csv or .jsonl)")
+    p.add_argument("--check", metavar="SUBJECT", default=None,
+                   help="check every frame against this subject's channel table (shipped name or TOML)")
+    p.add_argument("--rate-limit", type=float, default=None, metavar="US",
+                   help="check that no channel changes by more than US microseconds between frames")
+    p.add_argument("--udp", type=int, default=None, metavar="PORT", help="stream the frames to 127.0.0.1:PORT")
+    p.add_argument("--speed", type=float, default=1.0, help="replay speed for --udp (0: no pacing; default 1)")
+    p.add_argument("--head", type=int, default=0, metavar="N", help="also print the first N frames")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    return p
+
+
+def main(argv=None) -> int:
+    """``posturemap replay``: 0 = read (and checks passed), 1 = a check failed, 2 = unreadable log or bad args."""
+    args = build_parser().parse_args(argv)
+    try:
+        log = read_log(args.log)
+        problems = check_log(log, table_for_subject(args.check) if args.check else None, args.rate_limit)
+    except (ValueError, OSError) as exc:
+        print(f"posturemap replay: error: {exc}", file=sys.stderr)
+        return 2
+    summary = summarise(log)
+    summary["violations"] = len(problems)
+    if args.udp is not None:
+        summary["udp_sent"] = replay_udp(log, args.udp, args.speed)
+    if args.json:
+        print(json.dumps(summary, indent=1))
+    else:
+        print(f"{args.log}: {summary['frames']} frames ({log.format}), t {summary['t_start_s']} .. "
+              f"{summary['t_end_s']} s, {len(log.channel_names)} channels, seq gaps {summary['seq_gaps']}"
+              + (", TRUNCATED last line dropped" if log.truncated else ""))
+        print("flags: " + (", ".join(f"{k} x{v}" for k, v in summary["flag_counts"].items()) or "none"))
+    for f in log.frames[:args.head]:
+        print(f"{f.t:.4f} {f.seq} {'|'.join(flag_names(f.flags)) or '-'} "
+              + " ".join(f"{p:.1f}" for p in f.pulse_widths_us))
+    for line in problems[:20]:
+        print("VIOLATION " + line, file=sys.stderr)
+    return 1 if problems else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
