@@ -24,8 +24,10 @@ from .pipeline import PostureStageConfig, run_posture_stages, stage_dir
 log = logging.getLogger("posturemap")
 
 # studies run by `reproduce`, in order; each is studies/<name>.py with main(results, subject_dir)
-STUDIES = ("fig1_grid", "fig4_joint_maps", "joint_strategies", "fig5_activation_maps", "moment_arms")
+STUDIES = ("fig1_grid", "fig4_joint_maps", "joint_strategies", "fig5_activation_maps", "moment_arms", "gain_table",
+           "fig6_10_posture_shifts")
 QUICK_GRID = {"ap_min": 0.0, "ap_max": 0.16, "ml_min": -0.08, "ml_max": 0.08, "step": 0.04, "n_starts": 4}
+QUICK_GAINS = {"per_condition_evals": 1, "joint_evals": 1}
 
 
 def _studies_dir() -> Path:
@@ -88,6 +90,7 @@ def _overrides(args) -> dict:
         o["maps"]["joint_degree"] = args.degree
     if getattr(args, "quick", False):
         o["grid"].update({k: v for k, v in QUICK_GRID.items() if k not in o["grid"]})
+        o["gains"] = dict(QUICK_GAINS)
     return {k: v for k, v in o.items() if v}
 
 
@@ -158,6 +161,12 @@ def cmd_reproduce(args):
     res = run_posture_stages(scfg, results, **_run_kwargs(args, cfg))
     summaries.append(res)
     timings.update({f"{Path(res['out']).name}/{k}": v for k, v in res["timings_s"].items()})
+    if scfg.spec.kind == "human":
+        from .pipeline import run_shift_stages
+        shifts = run_shift_stages(cfg, Path(res["out"]), **{k: v for k, v in _run_kwargs(args, cfg).items()
+                                                            if k != "progress"},
+                                  progress=None if args.quiet else (lambda s: log.info("gains: %s", s)))
+        timings.update({f"{Path(res['out']).name}/{k}": v for k, v in shifts["timings_s"].items()})
     t = time.perf_counter()
     written += run_studies(results, Path(res["out"]), STUDIES if scfg.spec.kind == "human" else STUDIES[:3])
     timings["studies"] = time.perf_counter() - t

@@ -44,6 +44,11 @@ SCHEMA = {
         "reserve_weight": (float, 1e-3, 1e6, "1/(N m)^2", 10.0, "reserve torque penalty"),
         "reserve_threshold": (float, 0.0, 100.0, "N m", 1.0, "largest reserve of a holdable posture"),
     },
+    "gains": {
+        "per_condition_evals": (int, 1, 10000, "evaluations", 10,
+                                "Eq. 14 objective evaluations of the gain search per condition (5 runs each)"),
+        "joint_evals": (int, 1, 10000, "evaluations", 5, "evaluations of the joint search over the three conditions"),
+    },
 }
 
 

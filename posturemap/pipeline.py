@@ -157,3 +157,27 @@ def run_export_stage(out: Path, subject) -> list[Path]:
     # the C safety layer (clip, rate limit, baseline on bad or missing input, watchdog) goes with it
     written += [Path(p) for p in write_c(export, folder, "pm_follower", stimulator=Stimulator(table))]
     return written
+
+
+def run_shift_stages(cfg: dict, out: Path, *, scheduler=None, workers=None, progress=None) -> dict:
+    """Seed 002's dynamic stages: the upper-limb gain search (Eq. 14), then the 15 posture-shift runs.
+
+    Reads the joint-angle map, activation map and statics of ``out``; writes ``gains.json``,
+    ``simulations/*.npz`` and ``protocol_summary.json`` (each cached by its inputs).
+    """
+    from .gain_search import GainSearchSettings, run_gain_search_stage
+    from .protocol import run_protocol_stage
+    from .upper_limb import UpperLimbGains
+    g = cfg["gains"]
+    settings = GainSearchSettings(max_evaluations_per_condition=g["per_condition_evals"],
+                                  max_evaluations_joint=g["joint_evals"])
+    timings = {}
+    t = time.perf_counter()
+    gains = run_gain_search_stage(Path(out), settings, scheduler=scheduler, workers=workers, progress=progress)
+    timings["gain_search"] = time.perf_counter() - t
+    t = time.perf_counter()
+    summary = run_protocol_stage(Path(out), UpperLimbGains.from_dict(gains["final_gains"]),
+                                 gains_source="gain search (Eq. 14), gains.json", scheduler=scheduler, workers=workers)
+    timings["posture_shifts"] = time.perf_counter() - t
+    return {"timings_s": timings, "gains_converged": gains.get("converged"), "protocol_wall_time_s":
+            summary.get("wall_time_s")}

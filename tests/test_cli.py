@@ -14,13 +14,15 @@ def test_reproduce_quick_writes_figures_and_maps(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     for name in ("fig1_grid.png", "fig1_grid.csv", "fig4_joint_maps.png", "fig4_joint_maps.csv",
                  "joint_strategies.md", "fig5_activation_maps.png", "statics_summary.md", "moment_arms.png",
+                 "gain_table.md", "fig6_com_paths.png", "fig9_effort.png", "fig10_percent_difference.png",
+                 "posture_shifts.md", "posture_shift.html",
                  "postures.html", "REPORT.md", "manifest.json", "posturemap.log"):
         assert (tmp_path / name).stat().st_size > 0, name
     sub = tmp_path / "audu2014"
     for name in ("postures.json", "joint_angle_map.json", "joint_angle_map.csv", "joint_angle_fit.csv",
                  "map_check.json", "map_degree_comparison.csv", "model/audu2014.urdf", "statics.json",
                  "activation_map.json", "export/posture_follower.json", "export/pm_follower.c",
-                 "export/pm_follower_safety.c"):
+                 "export/pm_follower_safety.c", "gains.json", "protocol_summary.json"):
         assert (sub / name).exists(), name
     assert out["grid_summary"]["n_feasible"] > 0
     # a rerun with nothing changed reuses the grid
