@@ -28,6 +28,10 @@ STUDIES = ("fig1_grid", "fig4_joint_maps", "joint_strategies", "fig5_activation_
            "fig6_10_posture_shifts")
 QUICK_GRID = {"ap_min": 0.0, "ap_max": 0.16, "ml_min": -0.08, "ml_max": 0.08, "step": 0.04, "n_starts": 4}
 QUICK_GAINS = {"per_condition_evals": 1, "joint_evals": 1}
+QUICK_SEED000 = {"induced_trials": 6, "regression_reps": 2, "regression_shifts": 2, "tuning_shifts": 2,
+                 "evaluation_trials": 3}
+# seed 000's studies, run on <results>/<seed000 subject>/ after its stages
+STUDIES_000 = ("table1_induced", "fig5_accel_map", "table2_regression", "fig7_tuning", "fig8_9_evaluation")
 
 
 def _studies_dir() -> Path:
@@ -91,6 +95,7 @@ def _overrides(args) -> dict:
     if getattr(args, "quick", False):
         o["grid"].update({k: v for k, v in QUICK_GRID.items() if k not in o["grid"]})
         o["gains"] = dict(QUICK_GAINS)
+        o["seed000"] = dict(QUICK_SEED000)
     return {k: v for k, v in o.items() if v}
 
 
@@ -170,6 +175,14 @@ def cmd_reproduce(args):
     t = time.perf_counter()
     written += run_studies(results, Path(res["out"]), STUDIES if scfg.spec.kind == "human" else STUDIES[:3])
     timings["studies"] = time.perf_counter() - t
+    if scfg.spec.kind == "human" and not args.seed002_only:
+        from .pipeline import run_seed000_stages
+        t = time.perf_counter()
+        s0 = run_seed000_stages(cfg, results, Path(res["out"]))
+        timings.update({f"seed000/{k}": v for k, v in s0["timings_s"].items()})
+        t = time.perf_counter()
+        written += run_studies(results, Path(s0["out"]).parent, STUDIES_000)
+        timings["studies_seed000"] = time.perf_counter() - t
     if scfg.spec.kind == "human":
         from .pipeline import run_export_stage
         t = time.perf_counter()
@@ -252,6 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
     _grid_opts(p)
     p.add_argument("--quick", action="store_true", help="coarse grid (4 cm) and 4 starts: a fast smoke run")
     p.add_argument("--no-html", action="store_true", help="skip the meshcat HTML page")
+    p.add_argument("--seed002-only", action="store_true", help="skip seed 000's CoM-acceleration feedback stages")
     p.set_defaults(func=cmd_reproduce)
     return ap
 

@@ -49,6 +49,14 @@ SCHEMA = {
                                 "Eq. 14 objective evaluations of the gain search per condition (5 runs each)"),
         "joint_evals": (int, 1, 10000, "evaluations", 5, "evaluations of the joint search over the three conditions"),
     },
+    "seed000": {
+        "subject": (str, None, None, "", "nataraj2012", "subject of the CoM-acceleration feedback studies"),
+        "induced_trials": (int, 1, 1000, "trials", 80, "750-ms pulse-train trials per channel (seed 000: 80)"),
+        "regression_reps": (int, 2, 100, "repetitions", 4, "repetitions of each reaching movement for the regression"),
+        "regression_shifts": (int, 1, 100, "shifts", 6, "object shifts per regression trial"),
+        "tuning_shifts": (int, 1, 100, "shifts", 10, "shifts per correction factor in the tuning sweep (seed: 10)"),
+        "evaluation_trials": (int, 1, 1000, "trials", 30, "trials per movement type in the evaluation (seed: 30)"),
+    },
 }
 
 

@@ -181,3 +181,34 @@ def run_shift_stages(cfg: dict, out: Path, *, scheduler=None, workers=None, prog
     timings["posture_shifts"] = time.perf_counter() - t
     return {"timings_s": timings, "gains_converged": gains.get("converged"), "protocol_wall_time_s":
             summary.get("wall_time_s")}
+
+
+def run_seed000_stages(cfg: dict, results: Path, seed002_dir: Path | None = None) -> dict:
+    """Seed 000 on our model of its subject: induced accelerations, the acceleration-stimulation map and
+    ANN, the accelerometer regression, the gain tuning and the evaluation; with the seed-002 subject's
+    artifacts also the posture-shift protocol with this controller as the third condition.
+
+    Writes ``<results>/<subject>/seed000/{induced,accel_map,ann,regression,tuning,evaluation}.json``
+    (each cached by its inputs) and ``<seed002_dir>/seed000_posture_shift.json``.
+    """
+    from .accel_feedback import evaluation_stage, posture_shift_stage, tuning_stage
+    from .accel_map import map_stage
+    from .accelerometers import regression_stage
+    from .induced import induced_stage
+    c = cfg["seed000"]
+    out = Path(results) / Path(c["subject"]).stem / "seed000"
+    out.mkdir(parents=True, exist_ok=True)
+    timings = {}
+    steps = [("induced", lambda: induced_stage(out, subject=c["subject"], n_trials=c["induced_trials"])),
+             ("accel_map_and_ann", lambda: map_stage(out)),
+             ("regression", lambda: regression_stage(out, subject=c["subject"], n_reps=c["regression_reps"],
+                                                     n_shifts=c["regression_shifts"])),
+             ("tuning", lambda: tuning_stage(out, n_shifts=c["tuning_shifts"])),
+             ("evaluation", lambda: evaluation_stage(out, n_trials=c["evaluation_trials"]))]
+    if seed002_dir is not None and (Path(seed002_dir) / "activation_map.json").exists():
+        steps.append(("seed002_posture_shift", lambda: posture_shift_stage(Path(seed002_dir))))
+    for name, run in steps:
+        t = time.perf_counter()
+        run()
+        timings[name] = time.perf_counter() - t
+    return {"out": str(out), "timings_s": timings}

@@ -53,3 +53,14 @@ def write_figure_caption(results, png_name: str, caption: str):
     from posturemap.artifacts import atomic_write_json
     return atomic_write_json(Path(results) / "comparisons" / f"{png_name}.caption.json",
                              {"figure": png_name, "caption": caption})
+
+
+def read_stage(path, stage: str):
+    """An artifact a pipeline stage wrote; a clear error naming the stage when it is missing."""
+    from pathlib import Path
+
+    from posturemap.artifacts import read_json
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path} is missing: run the {stage} stage first (posturemap reproduce)")
+    return read_json(path)

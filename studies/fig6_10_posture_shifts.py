@@ -23,7 +23,7 @@ from posturemap.polymap import load_map
 from posturemap.protocol import CONDITION_LABELS, CONDITIONS, PAIRS, TARGET_LABELS, TARGETS, spec_from_artifacts
 from posturemap.simulation import SimulationResult
 
-from ._common import plt, pretty_joint, savefig
+from ._common import plt, pretty_joint, savefig, write_comparison, write_figure_caption
 
 COLORS = {"ul_alone": "tab:red", "baseline": "tab:blue", "posture_follower": "k"}
 PAPER = {"follower_vs_ul": 50.0, "follower_vs_baseline": 34.0, "baseline_vs_ul": 32.0,
@@ -50,7 +50,118 @@ def main(results: Path, subject_dir: Path) -> list[Path]:
     written += fig10(results, summary)
     written.append(table(results, summary, runs))
     written.append(animation(results, subject_dir, runs[("posture_follower", "forward")]))
+    cmp_rows = [{**r, "item": f"Figs. 6-10: {r['item']}"} for r in _comparison_rows(summary, runs)]
+    written.append(write_comparison(results, "fig6_10_posture_shifts", cmp_rows))
+    written += [write_figure_caption(results, png, cap) for png, cap in CAPTIONS.items()]
     return written
+
+
+CAPTIONS = {
+    "fig6_com_paths.png": "Seed 002, Figure 6: actual (solid) and commanded (dashed) CoM paths of the five shifts, "
+                          "(a) UL effort alone, (b) baseline stimulation, (c) posture follower (ours).",
+    "fig7_com_histories.png": "Seed 002, Figure 7: AP (top) and ML (bottom) CoM histories of the forward, left and "
+                              "left-diagonal shifts with the posture follower (bold), commanded dashed (ours).",
+    "fig8_joint_angles.png": "Seed 002, Figure 8: joint angles in the forward shift under the three conditions beside "
+                             "the CoM-joint angle map's commanded angles (ours; right side and trunk).",
+    "fig9_effort.png": "Seed 002, Figure 9: upper-limb effort histories of the five shifts, UL alone, baseline "
+                       "stimulation and posture follower (ours).",
+    "fig10_percent_difference.png": "Seed 002, Figure 10: percent difference in mean UL effort (Eq. 15, 0.25-30 s; "
+                                    "> 0 = less effort) for every pair of conditions and shift (ours).",
+}
+
+
+def _comparison_rows(summary, runs) -> list[dict]:
+    """Every number seed 002 publishes about Figures 6-10, beside ours (reductions as changes: -50 % = half)."""
+    pd = {(r["reference"], r["other"], r["target"]): -r["percent_difference"] for r in summary["percent_differences"]}
+
+    def ch(ref, other, targets):                  # our change in mean effort, other vs ref, per shift
+        return ", ".join(f"{TARGET_LABELS[t]} {pd[(ref, other, t)]:+.0f} %" for t in targets)
+
+    steady = {c: float(np.mean([_window_effort(runs[(c, t)], 2.0, 5.0) for t in TARGETS])) for c in CONDITIONS}
+    fw_diag, lr = ("forward", "left_diagonal", "right_diagonal"), ("left", "right")
+    vs_ul = [pd[("ul_alone", c, t)] for c in ("baseline", "posture_follower") for t in TARGETS]
+    eff = summary["efforts_N"]
+    asym = max(abs(eff[c][a] - eff[c][b]) for c in CONDITIONS for a, b in (("left", "right"),
+                                                                          ("left_diagonal", "right_diagonal")))
+    over = {c: _overshoot_cm(runs[(c, "left_diagonal")]) for c in CONDITIONS}
+    trk = summary["tracking_rms_m"]
+    fwd = runs[("posture_follower", "forward")]
+    names = fwd.meta["joint_names"]
+    span = {n: float(np.ptp(np.degrees(fwd.z[:, 6 + j]))) for j, n in enumerate(names)}
+    top = sorted(span, key=span.get, reverse=True)[:3]
+    tm = summary["timing"]
+    why_base = "our baseline activations at neutral are small (our neutral is nearly a skeletal equilibrium held by " \
+               "joint tone), so baseline ~ UL alone; see posture_shifts.md"
+    why_fw = "forward, our follower reads the map at the actual CoM, which runs ahead of the command: positive " \
+             "feedback the arms pull against (posture_shifts.md)"
+    return [
+        {"seed": "002", "item": "change in mean UL effort, posture follower vs UL alone (mean of 5 shifts)",
+         "paper": "-50 %", "ours": f"{pd[('ul_alone', 'posture_follower', 'mean')]:+.0f} %", "note": why_fw},
+        {"seed": "002", "item": "change in mean UL effort, posture follower vs baseline (mean of 5 shifts)",
+         "paper": "-34 %", "ours": f"{pd[('baseline', 'posture_follower', 'mean')]:+.0f} %", "note": why_fw},
+        {"seed": "002", "item": "change in mean UL effort, baseline vs UL alone (mean of 5 shifts)",
+         "paper": "-32 %", "ours": f"{pd[('ul_alone', 'baseline', 'mean')]:+.0f} %", "note": why_base},
+        {"seed": "002", "item": "both controllers vs UL alone (abstract; Discussion: 'more than half')",
+         "paper": "beyond -50 % (more than halved)",
+         "ours": f"mean of 5 shifts: baseline {pd[('ul_alone', 'baseline', 'mean')]:+.0f} %, follower "
+         f"{pd[('ul_alone', 'posture_follower', 'mean')]:+.0f} %; steady at neutral: baseline "
+         f"{100 * (steady['baseline'] / steady['ul_alone'] - 1):+.0f} %, follower "
+         f"{100 * (steady['posture_follower'] / steady['ul_alone'] - 1):+.0f} %", "note": why_base},
+        {"seed": "002", "item": "steady UL effort at neutral (2-5 s), UL alone", "paper": "90-100 N",
+         "ours": f"{steady['ul_alone']:.1f} N", "note": "our neutral stands on joint tone; the arms carry almost nothing"},
+        {"seed": "002", "item": "steady UL effort at neutral (2-5 s), with stimulation", "paper": "40-50 N",
+         "ours": f"baseline {steady['baseline']:.1f} N, follower {steady['posture_follower']:.1f} N",
+         "note": "as above: nothing for stimulation to take over at neutral"},
+        {"seed": "002", "item": "posture follower vs baseline, forward and diagonal shifts", "paper": "about -34 %",
+         "ours": ch("baseline", "posture_follower", fw_diag), "note": why_fw},
+        {"seed": "002", "item": "posture follower vs baseline, left and right shifts", "paper": "about -8 %",
+         "ours": ch("baseline", "posture_follower", lr),
+         "note": "sideways our follower's activations take over what the arms carried; our baseline does not"},
+        {"seed": "002", "item": "baseline vs UL alone, forward and diagonal shifts", "paper": "about -20 %",
+         "ours": ch("ul_alone", "baseline", fw_diag), "note": why_base},
+        {"seed": "002", "item": "both controllers vs UL alone, left and right shifts (controllers equal)",
+         "paper": "up to about -50 %", "ours": "baseline " + ch("ul_alone", "baseline", lr) + "; follower "
+         + ch("ul_alone", "posture_follower", lr), "note": why_base},
+        {"seed": "002", "item": "posture follower vs UL alone, each shift (Discussion)", "paper": "beyond -50 % in all five",
+         "ours": ch("ul_alone", "posture_follower", TARGETS), "note": why_fw},
+        {"seed": "002", "item": "baseline vs UL alone, range over shifts (Discussion)", "paper": "-20 to -45 %",
+         "ours": f"{min(pd[('ul_alone', 'baseline', t)] for t in TARGETS):+.0f} to "
+                 f"{max(pd[('ul_alone', 'baseline', t)] for t in TARGETS):+.0f} %", "note": why_base},
+        {"seed": "002", "item": "feed-forward control vs UL alone, range over shifts and controllers (Discussion)",
+         "paper": "-20 to -50 %", "ours": f"{min(vs_ul):+.0f} to {max(vs_ul):+.0f} %", "note": why_fw},
+        {"seed": "002", "item": "left/right asymmetry of mean effort (Figs. 9-10)", "paper": "not exactly symmetric",
+         "ours": f"mirror images: largest left-right difference {asym:.1g} N",
+         "note": "both our feet are constrained alike; the paper fixed only the right foot fully"},
+        {"seed": "002", "item": "CoM tracking (Figs. 6-7)", "paper": "good for all controllers",
+         "ours": "RMS over shifts: " + ", ".join(f"{CONDITION_LABELS[c]} {100 * min(trk[c].values()):.1f}-"
+                                                 f"{100 * max(trk[c].values()):.1f} cm" for c in CONDITIONS),
+         "note": "the arms command 6 shoulder coordinates of an 8-DOF closed chain; the other 2 settle freely"},
+        {"seed": "002", "item": "overshoot in the left-diagonal shift (Fig. 6)",
+         "paper": "very small, UL alone and baseline only",
+         "ours": ", ".join(f"{CONDITION_LABELS[c]} {over[c]:+.1f} cm" for c in CONDITIONS),
+         "note": "largest excursion along the shift beyond the commanded 10 cm"},
+        {"seed": "002", "item": "joints that carry the forward shift (Fig. 8)", "paper": "mainly the ankle; others "
+         "relatively constant", "ours": "largest excursions (follower): " + ", ".join(
+             f"{pretty_joint(n)} {span[n]:.1f} deg" for n in top)},
+        {"seed": "002", "item": "shift protocol: stabilise, ramp, dwell, ramp back, stabilise",
+         "paper": "5 + 6 + 8 + 6 + 5 = 30 s", "ours": " + ".join(f"{tm[k]:g}" for k in
+                                                              ("stabilise", "ramp", "dwell", "ramp_back", "stabilise_end"))
+         + f" = {summary['config']['duration']:g} s"},
+        {"seed": "002", "item": "target distance from neutral", "paper": "10 cm",
+         "ours": ", ".join(f"{TARGET_LABELS[t]} {100 * np.hypot(*v):.0f}" for t, v in summary["targets"].items()) + " cm",
+         "note": f"diagonals read as '{summary['diagonal']}'"},
+        {"seed": "002", "item": "effort averaging window", "paper": "0.25-30 s (Methods; Results: 2.5-30 s)",
+         "ours": "{:g}-{:g} s".format(*summary["config"]["effort_window"]),
+         "note": "the paper's two windows disagree; we use the Methods'"},
+    ]
+
+
+def _overshoot_cm(res) -> float:
+    """Largest CoM excursion along the shift direction beyond the commanded one, cm."""
+    d = res.com_command - res.com_command[0]
+    u = d[np.argmax(np.linalg.norm(d, axis=1))]
+    u = u / np.linalg.norm(u)
+    return float(100 * (np.max((res.com[:, :2] - res.com_command[0]) @ u) - np.max(d @ u)))
 
 
 def _min_span(ax, span):

@@ -8,8 +8,12 @@ and ``gain_search_history.csv`` (objective per iteration of each search).
 import argparse
 from pathlib import Path
 
+import numpy as np
+
 from posturemap.artifacts import atomic_write_csv, atomic_write_text, read_json
-from posturemap.upper_limb import UpperLimbGains
+from posturemap.upper_limb import N_FILTER, PAPER_AXIS_TO_OURS, PAPER_TABLE, UPDATE_PERIOD, UpperLimbGains
+
+from ._common import write_comparison
 
 
 def main(results: Path, subject_dir: Path) -> list[Path]:
@@ -72,7 +76,51 @@ def main(results: Path, subject_dir: Path) -> list[Path]:
               "model, whose arms must also resist the joint tone that keeps it stable; the paper's SIMM model and "
               "muscle forces differ.", ""]
     md = atomic_write_text(results / "gain_table.md", "\n".join(lines))
-    return [md, csv, hcsv]
+    cmp_rows = [{**r, "item": f"Table: {r['item']}"} for r in _comparison_rows(final, out)]
+    cmp_ = write_comparison(results, "gain_table", cmp_rows)
+    return [md, csv, hcsv, cmp_]
+
+
+def _comparison_rows(final: UpperLimbGains, out: dict) -> list[dict]:
+    """Seed 002's Table, its mean gains, W and the search set-up, beside ours (the joint search's final gains)."""
+    def both(arr, axis):                    # right / left value of one Table axis, and their mean
+        v = arr[:, PAPER_AXIS_TO_OURS[axis]]
+        return f"R {v[0]:.3g}, L {v[1]:.3g}; mean {v.mean():,.0f}"
+    why = "Eq. 14 on our model, 30-s shifts, budget of a few search iterations (not converged); see gain_table.md"
+
+    def note(arr, gtype, axis):
+        start = np.mean([PAPER_TABLE[side][gtype][axis] for side in PAPER_TABLE])
+        moved = abs(arr[:, PAPER_AXIS_TO_OURS[axis]].mean() / start - 1) > 0.01
+        return why if moved else "the search (started from the Table) left this gain where it started"
+    rows = [{"seed": "002", "item": f"K_P {label} (Table {axis}), right, left; mean", "note": note(final.KP, "P", axis),
+             "paper": f"R {PAPER_TABLE['right']['P'][axis]:.3g}, L {PAPER_TABLE['left']['P'][axis]:.3g}; "
+                      f"mean {mean} N/m", "ours": both(final.KP, axis) + " N/m"}
+            for axis, label, mean in (("y", "inferior-superior", "5,020"), ("x", "fore-aft", "3,170"),
+                                      ("z", "medial-lateral", "1,330"))]
+    rows.append({"seed": "002", "item": "K_D, all six (x, y, z; both shoulders); mean",
+                 "note": "; ".join(sorted({note(final.KD, "D", a) for a in "xyz"})),
+                 "paper": "1.09e2 each; mean 109 N s/m",
+                 "ours": "; ".join(f"{side} x/y/z " + "/".join(f"{final.KD[i, PAPER_AXIS_TO_OURS[a]]:.3g}"
+                                                             for a in "xyz") for i, side in enumerate("RL"))
+                 + f"; mean {final.KD.mean():.0f} N s/m"})
+    w, s, j = out["W"], out["settings"], out["joint"]
+    rows += [
+        {"seed": "002", "item": "weighting W of Eq. 14", "paper": "1.0e-3 (no units given)",
+         "ours": f"{w['W']:.3g} m^2/N^2",
+         "note": f"set as the seed says (tracking = effort term standing at neutral with baseline stimulation): our "
+                 f"body barely loads the arms standing still (effort term {w['effort_term_N2s']:.3g} N^2 s)"},
+        {"seed": "002", "item": "gains searched", "paper": "6 proportional + 6 derivative",
+         "ours": "3 + 3 (one per axis, both shoulders)" if s["symmetric"] else "6 + 6",
+         "note": "our model and shift set are mirror-symmetric" if s["symmetric"] else ""},
+        {"seed": "002", "item": "gain search", "paper": "APPSPACK on two 32-processor nodes",
+         "ours": "compass search, evaluations " + ", ".join(f"{c} {d['n_evaluations']}" for c, d in
+                                                            out["per_condition"].items())
+                 + f", joint {j['n_evaluations']}; converged: {j['converged']}; {out['wall_time_s']:.0f} s",
+         "note": "each evaluation = 5 thirty-second shifts; budget from the [gains] configuration"},
+        {"seed": "002", "item": "derivative filter constant N (Eq. 12)", "paper": "between 8 and 16", "ours": f"{N_FILTER}"},
+        {"seed": "002", "item": "controller update step", "paper": "0.005 s", "ours": f"{UPDATE_PERIOD:g} s"},
+    ]
+    return rows
 
 
 if __name__ == "__main__":

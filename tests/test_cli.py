@@ -15,7 +15,8 @@ def test_reproduce_quick_writes_figures_and_maps(tmp_path, capsys):
     for name in ("fig1_grid.png", "fig1_grid.csv", "fig4_joint_maps.png", "fig4_joint_maps.csv",
                  "joint_strategies.md", "fig5_activation_maps.png", "statics_summary.md", "moment_arms.png",
                  "gain_table.md", "fig6_com_paths.png", "fig9_effort.png", "fig10_percent_difference.png",
-                 "posture_shifts.md", "posture_shift.html",
+                 "posture_shifts.md", "posture_shift.html", "table1_induced.md", "fig5_accel_map.png",
+                 "table2_regression.md", "fig7_tuning.png", "fig8_evaluation.png",
                  "postures.html", "REPORT.md", "manifest.json", "posturemap.log"):
         assert (tmp_path / name).stat().st_size > 0, name
     sub = tmp_path / "audu2014"
@@ -31,6 +32,7 @@ def test_reproduce_quick_writes_figures_and_maps(tmp_path, capsys):
     assert again["grid_summary"] == out["grid_summary"]
     report = (tmp_path / "REPORT.md").read_text()
     assert "| neutral CoM, AP from the heels' midpoint | 5.2 cm |" in report and "![" in report
+    assert "Nataraj et al. 2012" in report and (tmp_path / "nataraj2012" / "seed000" / "ann.json").exists()
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     assert manifest["packages"]["casadi"] and manifest["config_hash"] and manifest["timings_s"]["total"] > 0
 
