@@ -183,6 +183,8 @@ def cmd_reproduce(args):
         t = time.perf_counter()
         written += run_studies(results, Path(s0["out"]).parent, STUDIES_000)
         timings["studies_seed000"] = time.perf_counter() - t
+        from .pipeline import run_accel_export_stage
+        written += run_accel_export_stage(Path(s0["out"]), cfg["seed000"]["subject"])
     if scfg.spec.kind == "human":
         from .pipeline import run_export_stage
         t = time.perf_counter()

@@ -212,3 +212,29 @@ def run_seed000_stages(cfg: dict, results: Path, seed002_dir: Path | None = None
         run()
         timings[name] = time.perf_counter() - t
     return {"out": str(out), "timings_s": timings}
+
+
+def run_accel_export_stage(seed000_dir: Path, subject: str) -> list[Path]:
+    """The tuned acceleration-feedback controller (estimate -> deadband -> gains -> ANN -> pulse widths)
+    as a versioned JSON file and C with its safety layer.
+
+    Reads ``<seed000_dir>/{ann,tuning}.json``; writes ``<seed000_dir>/export/accel_feedback.json``,
+    ``pm_accfb.{h,c}``, ``pm_accfb_safety.{h,c}`` and a harness.
+    """
+    from .accel_feedback import map_maxima_from_polygon
+    from .ann import load_ann
+    from .artifacts import read_json
+    from .export_c import AccelFeedbackExport, save_export, write_c
+    from .stimulator import Stimulator, table_for_subject
+    seed000_dir = Path(seed000_dir)
+    net = load_ann(seed000_dir / "ann.json")
+    gains = read_json(seed000_dir / "tuning.json")["gains"]
+    maxima = net.metadata.get("directional_maxima") or map_maxima_from_polygon(net.polygon)
+    table = table_for_subject(subject)
+    export = AccelFeedbackExport.from_ann(net, table, gains=gains, dmax=maxima,
+                                          metadata={"gains_from": "tuning.json (Figure 7 sweep)"})
+    folder = seed000_dir / "export"
+    folder.mkdir(parents=True, exist_ok=True)
+    save_export(export, folder / "accel_feedback.json")
+    return [folder / "accel_feedback.json"] + [Path(p) for p in write_c(export, folder, "pm_accfb",
+                                                                          stimulator=Stimulator(table))]

@@ -33,6 +33,8 @@ def test_reproduce_quick_writes_figures_and_maps(tmp_path, capsys):
     report = (tmp_path / "REPORT.md").read_text()
     assert "| neutral CoM, AP from the heels' midpoint | 5.2 cm |" in report and "![" in report
     assert "Nataraj et al. 2012" in report and (tmp_path / "nataraj2012" / "seed000" / "ann.json").exists()
+    for name in ("accel_feedback.json", "pm_accfb.c", "pm_accfb_safety.c"):
+        assert (tmp_path / "nataraj2012" / "seed000" / "export" / name).exists()
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     assert manifest["packages"]["casadi"] and manifest["config_hash"] and manifest["timings_s"]["total"] > 0
 
