@@ -201,7 +201,7 @@ def cmd_reproduce(args):
         timings["meshcat_page"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
     manifest = write_manifest(results, cfg, summaries, timings, Path(__file__).resolve().parents[1])
-    report = write_report(results, manifest)
+    report = write_report(results, manifest, order=STUDIES + STUDIES_000)
     written += [manifest, report]
     print(json.dumps({**res, "written": [str(p) for p in written], "total_s": timings["total"]}, indent=1))
 

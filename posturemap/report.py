@@ -64,8 +64,10 @@ def _table(rows: list[dict]) -> list[str]:
     return lines
 
 
-def write_report(results: Path, manifest_path: Path | None = None) -> Path:
+def write_report(results: Path, manifest_path: Path | None = None, order=()) -> Path:
+    """``order``: study names in the order their rows and figures should appear (others follow by name)."""
     results = Path(results)
+    rank = {name: i for i, name in enumerate(order)}
     comps = sorted((results / "comparisons").glob("*.json")) if (results / "comparisons").exists() else []
     captions, tables = {}, []
     for f in comps:
@@ -74,6 +76,7 @@ def write_report(results: Path, manifest_path: Path | None = None) -> Path:
             captions[data["figure"]] = data["caption"]
         else:
             tables.append(data)
+    tables.sort(key=lambda tb: (rank.get(tb["study"], len(rank)), tb["study"]))
     manifest = read_json(manifest_path) if manifest_path and Path(manifest_path).exists() else None
     lines = ["# posturemap: results report", "",
              "Every number under *ours* was computed by the run recorded in `manifest.json`; the *paper* column "
