@@ -206,6 +206,33 @@ def cmd_reproduce(args):
     print(json.dumps({**res, "written": [str(p) for p in written], "total_s": timings["total"]}, indent=1))
 
 
+def cmd_simulate(args, only_gains=False):
+    from .pipeline import run_shift_stages
+    cfg = _config(args)
+    scfg = _stage_cfg(args, cfg)
+    if scfg.spec.kind != "human":
+        raise ValueError("the posture-shift simulations need a posturemap human subject, not a robot")
+    res = run_posture_stages(scfg, cfg["study"]["results"], **_run_kwargs(args, cfg))
+    kw = {k: v for k, v in _run_kwargs(args, cfg).items() if k != "progress"}
+    progress = None if args.quiet else (lambda s: log.info("gains: %s", s))
+    if only_gains:
+        from .gain_search import GainSearchSettings, run_gain_search_stage
+        g = cfg["gains"]
+        out = run_gain_search_stage(Path(res["out"]), GainSearchSettings(
+            max_evaluations_per_condition=g["per_condition_evals"], max_evaluations_joint=g["joint_evals"]),
+            progress=progress, **kw)
+        print(json.dumps({"gains": out["final_gains"], "converged": out.get("converged")}, indent=1))
+        return
+    print(json.dumps(run_shift_stages(cfg, Path(res["out"]), progress=progress, **kw), indent=1))
+
+
+def cmd_seed000(args, upto=None):
+    from .pipeline import run_seed000_stages
+    cfg = _config(args)
+    res = run_seed000_stages(cfg, Path(cfg["study"]["results"]), upto=upto)
+    print(json.dumps(res, indent=1))
+
+
 def cmd_export(args):
     from .pipeline import run_export_stage
     cfg = _config(args)
@@ -253,6 +280,27 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     p.add_argument("--html", type=Path, default=None)
     p.set_defaults(func=cmd_view)
+    p = add("simulate", "seed 002's dynamic stages: the upper-limb gain search (Eq. 14) and the 15 posture-shift "
+                        "runs; reads the maps and statics (runs them if needed), writes <results>/<subject>/"
+                        "{gains.json,simulations/*.npz,protocol_summary.json}")
+    _common(p)
+    p.set_defaults(func=cmd_simulate)
+    p = add("tune", "the upper-limb PD-gain search alone (Eq. 14, budget from the study's [gains]); writes "
+                    "<results>/<subject>/gains.json")
+    _common(p)
+    p.set_defaults(func=lambda a: cmd_simulate(a, only_gains=True))
+    p = add("accel-map", "seed 000: induced CoM accelerations per channel, the acceleration-stimulation QP grid and "
+                         "the ANN trained on it; writes <results>/nataraj2012/seed000/{induced,accel_map,ann}.json")
+    _common(p)
+    p.set_defaults(func=lambda a: cmd_seed000(a, upto="accel_map_and_ann"))
+    p = add("train", "seed 000: the same stages as accel-map (the ANN is trained on the QP grid it builds); "
+                     "writes <results>/nataraj2012/seed000/ann.json")
+    _common(p)
+    p.set_defaults(func=lambda a: cmd_seed000(a, upto="accel_map_and_ann"))
+    p = add("seed000", "every seed-000 stage: accel-map, accelerometer regression, gain tuning and evaluation; "
+                       "writes <results>/nataraj2012/seed000/*.json")
+    _common(p)
+    p.set_defaults(func=cmd_seed000)
     p = add("export", "the posture follower for embedded use; reads <results>/<subject>/activation_map.json and "
                       "the subject's channel table, writes <results>/<subject>/export/posture_follower.{json,h,c}")
     _common(p)
@@ -261,8 +309,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "'posturemap replay --help' for its options")
     p.add_argument("replay_args", nargs=argparse.REMAINDER)
     p.set_defaults(func=cmd_replay)
-    p = add("reproduce", "every stage and every figure/table into <results>/ (PNG + CSV, markdown tables, "
-                         "postures.html, REPORT.md, manifest.json)")
+    p = add("reproduce", "runs every stage of both seeds and writes every figure/table into <results>/ (PNG + CSV, "
+                         "markdown tables, postures.html, REPORT.md, manifest.json)")
     _common(p)
     _grid_opts(p)
     p.add_argument("--quick", action="store_true", help="coarse grid (4 cm) and 4 starts: a fast smoke run")

@@ -183,13 +183,14 @@ def run_shift_stages(cfg: dict, out: Path, *, scheduler=None, workers=None, prog
             summary.get("wall_time_s")}
 
 
-def run_seed000_stages(cfg: dict, results: Path, seed002_dir: Path | None = None) -> dict:
+def run_seed000_stages(cfg: dict, results: Path, seed002_dir: Path | None = None, upto: str | None = None) -> dict:
     """Seed 000 on our model of its subject: induced accelerations, the acceleration-stimulation map and
     ANN, the accelerometer regression, the gain tuning and the evaluation; with the seed-002 subject's
     artifacts also the posture-shift protocol with this controller as the third condition.
 
     Writes ``<results>/<subject>/seed000/{induced,accel_map,ann,regression,tuning,evaluation}.json``
-    (each cached by its inputs) and ``<seed002_dir>/seed000_posture_shift.json``.
+    (each cached by its inputs) and ``<seed002_dir>/seed000_posture_shift.json``; ``upto`` stops after the
+    named step ("induced", "accel_map_and_ann", "regression", "tuning", "evaluation").
     """
     from .accel_feedback import evaluation_stage, posture_shift_stage, tuning_stage
     from .accel_map import map_stage
@@ -211,6 +212,8 @@ def run_seed000_stages(cfg: dict, results: Path, seed002_dir: Path | None = None
         t = time.perf_counter()
         run()
         timings[name] = time.perf_counter() - t
+        if name == upto:
+            break
     return {"out": str(out), "timings_s": timings}
 
 

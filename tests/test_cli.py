@@ -65,3 +65,12 @@ def test_replay_subcommand_reads_a_log(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert summary["violations"] == 0
     assert main(["replay", str(tmp_path / "missing.csv")]) == 2
+
+
+@pytest.mark.parametrize("command", ["model", "grid", "fit", "statics", "simulate", "tune", "accel-map", "train",
+                                     "seed000", "export", "view", "reproduce", "replay"])
+def test_every_subcommand_says_what_it_reads_and_writes(command):
+    res = subprocess.run([sys.executable, "-m", "posturemap.cli", command, "--help"], capture_output=True, text=True)
+    assert res.returncode == 0 and "usage: posturemap" in res.stdout
+    if command != "replay":
+        assert "writes" in res.stdout or "writes" in res.stdout.replace("\n", " ")
