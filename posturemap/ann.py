@@ -34,15 +34,13 @@ corrupt or edited file, wrong shapes or a network for other channels / another m
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import time
 from typing import Any
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
-from .artifacts import atomic_write_text
+from .artifacts import read_checksummed_json, write_checksummed_json
 
 SCHEMA = "posturemap.ann"
 SCHEMA_VERSION = 1
@@ -334,40 +332,15 @@ def _jsonable(obj):
     return obj
 
 
-def _checksum(payload: dict) -> str:
-    canon = json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False)
-    return hashlib.sha256(canon.encode("utf-8")).hexdigest()
-
-
 def save_ann(net: AnnMap, path) -> None:
     """Write the network as checksummed, versioned JSON (atomically)."""
-    payload = net.to_dict()
-    payload["checksum"] = _checksum(payload)
-    atomic_write_text(path, json.dumps(payload, indent=1, allow_nan=False) + "\n")
+    write_checksummed_json(path, net.to_dict())
 
 
 def load_ann(path, *, expected_outputs=None, expected_model_hash: str | None = None) -> AnnMap:
     """Read a network written by :func:`save_ann`; refuse corrupt, foreign or mismatched files."""
-    try:
-        with open(path, encoding="utf-8") as fh:
-            payload = json.load(fh)
-    except (OSError, UnicodeDecodeError) as exc:
-        raise AnnFileError(f"cannot read network file {path}: {exc}") from exc
-    except json.JSONDecodeError as exc:
-        raise AnnFileError(f"network file {path} is not valid JSON (truncated?): {exc}") from exc
-    if not isinstance(payload, dict) or payload.get("schema") != SCHEMA:
-        raise AnnFileError(f"{path}: schema is {payload.get('schema') if isinstance(payload, dict) else None!r}, "
-                           f"expected {SCHEMA!r}")
-    ver = payload.get("schema_version")
-    if type(ver) is not int or ver != SCHEMA_VERSION:
-        raise AnnFileError(f"{path}: unsupported schema_version {ver!r}; supported: [{SCHEMA_VERSION}]")
-    stored = payload.pop("checksum", None)
-    try:
-        actual = _checksum(payload)
-    except ValueError as exc:
-        raise AnnFileError(f"{path}: non-finite numbers in file: {exc}") from exc
-    if stored != actual:
-        raise AnnFileError(f"{path}: checksum mismatch (file corrupt or edited): stored {stored!r}, computed {actual!r}")
+    payload = read_checksummed_json(path, schema=SCHEMA, versions=(SCHEMA_VERSION,), error=AnnFileError,
+                                    what="network")
     try:
         net = AnnMap.from_dict(payload)
     except AnnFileError as exc:

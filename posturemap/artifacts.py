@@ -31,23 +31,6 @@ def _default(obj):
     raise TypeError(f"cannot serialise {type(obj).__name__} to JSON")
 
 
-def atomic_write_text(path: str | Path, text: str) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -63,6 +46,52 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
             os.unlink(tmp)
         raise
     return path
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def canonical_checksum(payload) -> str:
+    """SHA-256 of the canonical JSON of a payload (keys sorted, no spaces, no NaN)."""
+    text = json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def write_checksummed_json(path: str | Path, payload: dict, indent: int = 1) -> str:
+    """Write ``payload`` plus its ``checksum`` atomically; returns the checksum."""
+    out = dict(payload)
+    out["checksum"] = canonical_checksum(payload)
+    atomic_write_text(path, json.dumps(out, indent=indent, allow_nan=False) + "\n")
+    return out["checksum"]
+
+
+def read_checksummed_json(path, *, schema: str, versions, error: type, what: str) -> dict:
+    """Read a file of :func:`write_checksummed_json`, refusing with ``error`` one that is unreadable,
+    truncated, of another schema or version (checked before the checksum, so an old file says so),
+    or whose checksum does not match (corrupt or edited).  Returns the payload without its checksum."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            payload = json.load(fh)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"cannot read {what} file {path}: {exc}") from exc
+    except json.JSONDecodeError as exc:
+        raise error(f"{what} file {path} is not valid JSON (truncated?): {exc}") from exc
+    if not isinstance(payload, dict):
+        raise error(f"{path}: {what} payload is not a JSON object")
+    if payload.get("schema") != schema:
+        raise error(f"{path}: schema is {payload.get('schema')!r}, expected {schema!r}")
+    ver = payload.get("schema_version")
+    if type(ver) is not int or ver not in tuple(versions):
+        raise error(f"{path}: unsupported schema_version {ver!r}; supported versions: {list(versions)}")
+    stored = payload.pop("checksum", None)
+    try:
+        actual = canonical_checksum(payload)
+    except ValueError as exc:
+        raise error(f"{path}: non-finite numbers in file: {exc}") from exc
+    if stored != actual:
+        raise error(f"{path}: checksum mismatch (file corrupt or edited): stored {stored!r}, computed {actual!r}")
+    return payload
 
 
 def to_json(obj) -> str:

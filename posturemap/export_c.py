@@ -64,7 +64,6 @@ on 1e5-frame sequences with NaN/inf/missing updates and watchdog gaps).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -74,6 +73,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .artifacts import canonical_checksum, read_checksummed_json, write_checksummed_json
 from .channels import ChannelTable
 from .polymap import PolynomialMap, basis_terms
 from .stimulator import _TIME_SLACK_S, ActivationAdapter, Flag, Stimulator
@@ -90,9 +90,7 @@ class ExportFileError(ValueError):
     """An export file that is unreadable, corrupt, of another schema or for other channels."""
 
 
-def _checksum(payload) -> str:
-    text = json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False)
-    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+_checksum = canonical_checksum
 
 
 def _arr(v, shape, what):
@@ -327,34 +325,13 @@ def from_payload(payload: dict):
 
 def save_export(export, path) -> str:
     """Write the export as checksummed JSON (atomically); returns the checksum."""
-    from .artifacts import atomic_write_text
-    payload = export.to_payload()
-    payload["checksum"] = _checksum(payload)
-    atomic_write_text(path, json.dumps(payload, indent=1, allow_nan=False) + "\n")
-    return payload["checksum"]
+    return write_checksummed_json(path, export.to_payload())
 
 
 def load_export(path, *, expected_kind=None, expected_table: ChannelTable | None = None):
     """Read :func:`save_export`'s file, verifying schema, checksum, shapes and (optionally) kind and channels."""
-    try:
-        payload = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ExportFileError(f"cannot read export file {path}: {exc}") from exc
-    if not isinstance(payload, dict):
-        raise ExportFileError(f"{path}: not a JSON object")
-    if payload.get("schema") != SCHEMA:
-        raise ExportFileError(f"{path}: schema is {payload.get('schema')!r}, expected {SCHEMA!r}")
-    if type(payload.get("schema_version")) is not int or payload["schema_version"] != SCHEMA_VERSION:
-        raise ExportFileError(f"{path}: unsupported schema_version {payload.get('schema_version')!r}; "
-                              f"supported: [{SCHEMA_VERSION}]")
-    stored = payload.pop("checksum", None)
-    try:
-        actual = _checksum(payload)
-    except ValueError as exc:
-        raise ExportFileError(f"{path}: non-finite numbers in file") from exc
-    if stored != actual:
-        raise ExportFileError(f"{path}: checksum mismatch (file corrupt or edited): stored {stored!r}, "
-                              f"computed {actual!r}")
+    payload = read_checksummed_json(path, schema=SCHEMA, versions=(SCHEMA_VERSION,), error=ExportFileError,
+                                    what="export")
     try:
         export = from_payload(payload)
     except ExportFileError as exc:

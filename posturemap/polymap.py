@@ -26,16 +26,14 @@ from __future__ import annotations
 
 import copy
 import csv
-import hashlib
 import io
-import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+from .artifacts import atomic_write_text, read_checksummed_json, write_checksummed_json
 
 SCHEMA = "posturemap.polynomial_map"
 SCHEMA_VERSION = 1
@@ -345,44 +343,12 @@ def fit_polynomial_map(x, y, values, degree: int, output_names, output_units, *,
     return PolynomialMap(d, coef, names, units, pm_tmp.domain, kind, stats, meta)
 
 
-def _canonical_checksum(payload: dict[str, Any]) -> str:
-    canon = json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False)
-    return hashlib.sha256(canon.encode("utf-8")).hexdigest()
-
-
-def _atomic_write_text(path, text: str) -> None:
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{os.path.basename(path)}.",
-                               suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    try:  # persist the rename itself; not possible on every platform
-        dfd = os.open(directory, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:
-        pass
-
-
 def save_map(pmap: PolynomialMap, path) -> None:
     """Write ``pmap`` as checksummed, versioned JSON (atomically)."""
-    payload = pmap.to_dict()
     try:
-        payload["checksum"] = _canonical_checksum(payload)
+        write_checksummed_json(path, pmap.to_dict(), indent=2)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"map is not JSON-serialisable (check metadata): {exc}") from exc
-    _atomic_write_text(path, json.dumps(payload, indent=2, allow_nan=False) + "\n")
 
 
 def save_map_csv(pmap: PolynomialMap, path) -> None:
@@ -395,33 +361,14 @@ def save_map_csv(pmap: PolynomialMap, path) -> None:
         w.writerow([name, pmap.output_units[i], *(repr(float(c)) for c in pmap.coefficients[i]),
                     *(repr(float(st[k])) if k in st else "" for k in
                       ("rmse", "max_abs_error", "r2"))])
-    _atomic_write_text(path, buf.getvalue())
+    atomic_write_text(path, buf.getvalue())
 
 
 def load_map(path, *, expected_kind: str | None = None,
              expected_model_hash: str | None = None) -> PolynomialMap:
     """Read a map written by :func:`save_map`, verifying schema, checksum and identity."""
-    try:
-        with open(path, encoding="utf-8") as fh:
-            payload = json.load(fh)
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MapFileError(f"cannot read map file {path}: {exc}") from exc
-    except json.JSONDecodeError as exc:
-        raise MapFileError(f"map file {path} is not valid JSON (truncated?): {exc}") from exc
-    try:
-        # Before the checksum, so a file from another schema version gets a clear
-        # "unsupported version" message rather than a generic corruption error.
-        _check_schema(payload)
-    except MapFileError as exc:
-        raise MapFileError(f"{path}: {exc}") from None
-    stored = payload.pop("checksum", None)
-    try:
-        actual = _canonical_checksum(payload)
-    except ValueError as exc:  # NaN/inf literals are never written by save_map
-        raise MapFileError(f"{path}: non-finite numbers in file: {exc}") from exc
-    if stored != actual:
-        raise MapFileError(f"{path}: checksum mismatch (file corrupt or edited): "
-                           f"stored {stored!r}, computed {actual!r}")
+    payload = read_checksummed_json(path, schema=SCHEMA, versions=SUPPORTED_SCHEMA_VERSIONS, error=MapFileError,
+                                    what="map")
     try:
         pmap = PolynomialMap.from_dict(payload)
     except MapFileError as exc:

@@ -64,3 +64,14 @@ def read_stage(path, stage: str):
     if not path.exists():
         raise FileNotFoundError(f"{path} is missing: run the {stage} stage first (posturemap reproduce)")
     return read_json(path)
+
+
+def run_as_script(main, doc: str, subject: str):
+    """``python -m studies.<name> [--results DIR] [--subject NAME]``: run one study on existing artifacts."""
+    import argparse
+    from pathlib import Path
+    ap = argparse.ArgumentParser(description=doc)
+    ap.add_argument("--results", type=Path, default=Path("results"))
+    ap.add_argument("--subject", default=subject)
+    a = ap.parse_args()
+    print(main(a.results, a.results / a.subject))

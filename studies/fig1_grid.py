@@ -3,7 +3,6 @@
 Reads ``<subject>/postures.json``; writes ``fig1_grid.png`` and ``fig1_grid.csv``.
 """
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +10,7 @@ import numpy as np
 from posturemap.artifacts import atomic_write_csv
 from posturemap.grid import load_grid
 
-from ._common import plt, savefig, write_comparison, write_figure_caption
+from ._common import run_as_script, plt, savefig, write_comparison, write_figure_caption
 
 
 def main(results: Path, subject_dir: Path) -> list[Path]:
@@ -65,8 +64,4 @@ def main(results: Path, subject_dir: Path) -> list[Path]:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--results", type=Path, default=Path("results"))
-    ap.add_argument("--subject", default="audu2014")
-    a = ap.parse_args()
-    print(main(a.results, a.results / a.subject))
+    run_as_script(main, __doc__, "audu2014")

@@ -5,7 +5,6 @@ writes ``fig4_joint_maps.png`` and ``fig4_joint_maps.csv`` (every optimised
 point beside the map's value).
 """
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +13,7 @@ from posturemap.artifacts import atomic_write_csv
 from posturemap.grid import feasible_arrays, load_grid
 from posturemap.polymap import load_map
 
-from ._common import plt, pretty_joint, savefig, write_comparison, write_figure_caption
+from ._common import run_as_script, plt, pretty_joint, savefig, write_comparison, write_figure_caption
 
 
 def main(results: Path, subject_dir: Path) -> list[Path]:
@@ -75,8 +74,4 @@ def main(results: Path, subject_dir: Path) -> list[Path]:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--results", type=Path, default=Path("results"))
-    ap.add_argument("--subject", default="audu2014")
-    a = ap.parse_args()
-    print(main(a.results, a.results / a.subject))
+    run_as_script(main, __doc__, "audu2014")

@@ -5,7 +5,6 @@ and the network (``accel_map.json``, ``accel_map_grid.npz``, ``ann.json``); writ
 ``fig5_accel_map.csv`` (our numbers beside the seed's) and ``fig5_accel_map.md``.
 """
 
-import argparse
 import inspect
 from pathlib import Path
 
@@ -15,7 +14,7 @@ from posturemap.accel_map import solve_grid
 from posturemap.ann import load_ann
 from posturemap.artifacts import atomic_write_csv, atomic_write_text
 
-from ._common import read_stage, plt, savefig, write_comparison, write_figure_caption
+from ._common import run_as_script, read_stage, plt, savefig, write_comparison, write_figure_caption
 
 SEED = {"area_mm2_s4": 6.08e5, "left": 738, "right": 379, "back": 532, "front": 130}
 
@@ -164,8 +163,4 @@ def _inside(points, poly):
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--results", type=Path, default=Path("results"))
-    ap.add_argument("--subject", default="nataraj2012")
-    a = ap.parse_args()
-    print(main(a.results, a.results / a.subject))
+    run_as_script(main, __doc__, "nataraj2012")

@@ -5,7 +5,6 @@ Reads ``<subject>/statics.json`` and ``<subject>/activation_map.json``; writes
 ``statics_summary.md`` (reserve torques, muscles carrying support, the seed's findings beside ours).
 """
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +12,7 @@ import numpy as np
 from posturemap.artifacts import atomic_write_csv, atomic_write_text, read_json
 from posturemap.polymap import load_map
 
-from ._common import plt, savefig, write_comparison, write_figure_caption
+from ._common import run_as_script, plt, savefig, write_comparison, write_figure_caption
 
 PAPER_HIGH = ("medgas", "semimem", "ercspn", "addmag", "glmed")     # "highest activations across all postures"
 PAPER_LOW_FLAT = ("glmax", "vaslat")                                   # "small and relatively unchanged"
@@ -95,8 +94,4 @@ def main(results: Path, subject_dir: Path) -> list[Path]:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--results", type=Path, default=Path("results"))
-    ap.add_argument("--subject", default="audu2014")
-    a = ap.parse_args()
-    print(main(a.results, a.results / a.subject))
+    run_as_script(main, __doc__, "audu2014")

@@ -13,7 +13,6 @@ search) and the joint-angle map, and writes
 * ``posture_shift.html``            meshcat animation of the forward shift with the posture follower
 """
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +22,7 @@ from posturemap.polymap import load_map
 from posturemap.protocol import CONDITION_LABELS, CONDITIONS, PAIRS, TARGET_LABELS, TARGETS, spec_from_artifacts
 from posturemap.simulation import SimulationResult
 
-from ._common import plt, pretty_joint, savefig, write_comparison, write_figure_caption
+from ._common import run_as_script, plt, pretty_joint, savefig, write_comparison, write_figure_caption
 
 COLORS = {"ul_alone": "tab:red", "baseline": "tab:blue", "posture_follower": "k"}
 PAPER = {"follower_vs_ul": 50.0, "follower_vs_baseline": 34.0, "baseline_vs_ul": 32.0,
@@ -418,8 +417,4 @@ def animation(results, subject_dir, res) -> Path:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--results", type=Path, default=Path("results"))
-    ap.add_argument("--subject", default="audu2014")
-    a = ap.parse_args()
-    print(main(a.results, a.results / a.subject))
+    run_as_script(main, __doc__, "audu2014")

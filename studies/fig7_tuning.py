@@ -6,7 +6,6 @@ controller ran; a cubic fit to the mean support-arm loading gave the factor.  We
 ``fig7_tuning.{png,csv,md}``.
 """
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +13,7 @@ import numpy as np
 from posturemap.accel_feedback import DEADBAND_FRACTION
 from posturemap.artifacts import atomic_write_csv, atomic_write_text
 
-from ._common import read_stage, plt, savefig, write_comparison, write_figure_caption
+from ._common import run_as_script, read_stage, plt, savefig, write_comparison, write_figure_caption
 
 
 def main(results: Path, subject_dir: Path) -> list[Path]:
@@ -125,8 +124,4 @@ def _comparison_rows(d: dict) -> list[dict]:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--results", type=Path, default=Path("results"))
-    ap.add_argument("--subject", default="nataraj2012")
-    a = ap.parse_args()
-    print(main(a.results, a.results / a.subject))
+    run_as_script(main, __doc__, "nataraj2012")

@@ -8,7 +8,6 @@ computes (or reads) ``evaluation.json``; writes ``fig8_evaluation.png``, ``fig9_
 protocol with this controller as the third condition (``<results>/audu2014/seed000_posture_shift.json``).
 """
 
-import argparse
 import inspect
 from pathlib import Path
 
@@ -17,7 +16,7 @@ import numpy as np
 from posturemap.accel_feedback import DEADBAND_FRACTION, external_perturbation_protocol, loading_change
 from posturemap.artifacts import atomic_write_csv, atomic_write_text
 
-from ._common import read_stage, plt, savefig, write_comparison, write_figure_caption
+from ._common import run_as_script, read_stage, plt, savefig, write_comparison, write_figure_caption
 
 LABELS = {"slide_ap": "slide AP", "lift_ap": "lift AP", "slide_ml": "slide ML", "lift_ml": "lift ML"}
 SEED_RANGES = {"feedback": (4.4, 5.6), "constant": (6.2, 8.4)}
@@ -195,8 +194,4 @@ def _posture_shift(subject_dir: Path) -> str:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--results", type=Path, default=Path("results"))
-    ap.add_argument("--subject", default="nataraj2012")
-    a = ap.parse_args()
-    print(main(a.results, a.results / a.subject))
+    run_as_script(main, __doc__, "nataraj2012")

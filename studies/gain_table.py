@@ -5,7 +5,6 @@ its budget is the study configuration's [gains] table); writes ``gain_table.md``
 and ``gain_search_history.csv`` (objective per iteration of each search).
 """
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +12,7 @@ import numpy as np
 from posturemap.artifacts import atomic_write_csv, atomic_write_text, read_json
 from posturemap.upper_limb import N_FILTER, PAPER_AXIS_TO_OURS, PAPER_TABLE, UPDATE_PERIOD, UpperLimbGains
 
-from ._common import write_comparison
+from ._common import run_as_script, write_comparison
 
 
 def main(results: Path, subject_dir: Path) -> list[Path]:
@@ -124,8 +123,4 @@ def _comparison_rows(final: UpperLimbGains, out: dict) -> list[dict]:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--results", type=Path, default=Path("results"))
-    ap.add_argument("--subject", default="audu2014")
-    a = ap.parse_args()
-    print(main(a.results, a.results / a.subject))
+    run_as_script(main, __doc__, "audu2014")

@@ -5,7 +5,6 @@ Our map beside the paper's statements, as a markdown table
 findings; it is text, not a number we reproduce.
 """
 
-import argparse
 from pathlib import Path
 
 from posturemap.artifacts import atomic_write_csv, atomic_write_text
@@ -13,7 +12,7 @@ from posturemap.grid import load_grid
 from posturemap.maps import joint_contributions
 from posturemap.polymap import load_map
 
-from ._common import pretty_joint
+from ._common import run_as_script, pretty_joint
 
 PAPER_AP = {"ankle_dorsiflexion": "carries", "hip_flexion": "carries", "trunk_flexion": "carries",
             "knee_flexion": "fairly constant", "hip_rotation": "fairly constant",
@@ -50,8 +49,4 @@ def main(results: Path, subject_dir: Path) -> list[Path]:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--results", type=Path, default=Path("results"))
-    ap.add_argument("--subject", default="audu2014")
-    a = ap.parse_args()
-    print(main(a.results, a.results / a.subject))
+    run_as_script(main, __doc__, "audu2014")

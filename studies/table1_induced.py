@@ -6,7 +6,6 @@ instantaneous value from the equations of motion (the seed's simulation companio
 ``<subject>/seed000/induced.json``; writes ``table1_induced.{md,csv}`` and ``fig4_induced.png``.
 """
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +15,7 @@ from posturemap.induced import PEAK_FLOOR, PEAK_WINDOW, PULSE_TRAIN, PulseTrain,
 from posturemap.muscles import TAU_ACTIVATION
 from posturemap.perturbations import run_trial, seed000_context
 
-from ._common import read_stage, plt, savefig, write_comparison, write_figure_caption
+from ._common import run_as_script, read_stage, plt, savefig, write_comparison, write_figure_caption
 
 
 def main(results: Path, subject_dir: Path) -> list[Path]:
@@ -165,8 +164,4 @@ def _comparison_rows(d: dict, tr, pk) -> list[dict]:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--results", type=Path, default=Path("results"))
-    ap.add_argument("--subject", default="nataraj2012")
-    a = ap.parse_args()
-    print(main(a.results, a.results / a.subject))
+    run_as_script(main, __doc__, "nataraj2012")

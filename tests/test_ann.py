@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from posturemap import ann
+from posturemap.artifacts import canonical_checksum
 from posturemap.ann import (AnnFileError, TrainSettings, limit_blas_threads, load_ann, mapminmax_apply,
                             mapminmax_reverse, mapminmax_settings, save_ann, split_indices, train_ann)
 
@@ -124,7 +125,7 @@ def _rewrite(path, edit, fix_checksum=True):
     edit(d)
     if fix_checksum:
         d.pop("checksum", None)
-        d["checksum"] = ann._checksum(d)
+        d["checksum"] = canonical_checksum(d)
     path.write_text(json.dumps(d))
 
 

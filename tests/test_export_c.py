@@ -180,7 +180,7 @@ def test_corrupt_or_mismatched_files_are_refused(follower, ann, nat, tmp_path):
     c = payload["controller"]["coefficients"]
     edited = json.loads(text)
     edited["controller"]["coefficients"][0][0] = c[0][0] + 1e-12
-    cases = [(lambda: write(raw=text[: len(text) // 2]), "cannot read"),
+    cases = [(lambda: write(raw=text[: len(text) // 2]), "not valid JSON"),
              (lambda: write(edited), "checksum mismatch"),
              (lambda: write({**payload, "schema_version": 2}), "unsupported schema_version"),
              (lambda: write({**payload, "schema": "posturemap.polynomial_map"}), "schema is"),

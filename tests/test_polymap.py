@@ -233,7 +233,7 @@ def test_wrong_schema(saved):
 
 
 def test_coefficient_count_mismatch(saved):
-    from posturemap.polymap import _canonical_checksum
+    from posturemap.artifacts import canonical_checksum as _canonical_checksum
 
     def edit(d):
         d["outputs"][0]["coefficients"].append(0.0)
