@@ -340,6 +340,8 @@ def main(argv=None) -> int:
         return replay_main(argv[1:])
     args = build_parser().parse_args(argv)
     _setup_logging(args)
+    from . import progress
+    progress.enable(not args.quiet)
     log.debug("posturemap %s", " ".join(argv))
     try:
         args.func(args)

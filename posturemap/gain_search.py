@@ -285,7 +285,7 @@ def run_gain_search_stage(subject_dir: Path, settings: GainSearchSettings = Gain
         old = read_json(path)
         if old.get("key") == key:
             return old
-    with make_executor(scheduler, workers) as ex:
+    with make_executor(scheduler, workers, label="gain search") as ex:
         out = run_gain_search(spec, settings, ex, progress)
     out.update({"schema": SCHEMA, "schema_version": 1, "key": key})
     atomic_write_json(path, out)

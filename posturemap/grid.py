@@ -27,7 +27,6 @@ import contextlib
 import dataclasses
 import multiprocessing
 import os
-import sys
 import time
 from pathlib import Path
 
@@ -196,19 +195,26 @@ def _mp_context():
 
 
 @contextlib.contextmanager
-def make_executor(scheduler: str | None = None, workers: int | None = None):
-    """Local processes by default; a Dask cluster when given its scheduler address."""
+def make_executor(scheduler: str | None = None, workers: int | None = None, label: str = "posturemap"):
+    """Local processes by default; a Dask cluster when given its scheduler address.
+
+    With console progress on (:mod:`posturemap.progress`) the executor reports its tasks as they finish.
+    """
+    from . import progress
+
+    def wrap(ex):
+        return progress.ProgressExecutor(ex, label) if progress.enabled() else ex
     if scheduler:
         from distributed import Client
         with Client(scheduler, set_as_default=False) as client:
-            yield client.get_executor()
+            yield wrap(client.get_executor())
         return
     workers = workers or os.cpu_count() or 1
     if workers == 1:
-        yield _InlineExecutor()
+        yield wrap(_InlineExecutor())
         return
     with cf.ProcessPoolExecutor(max_workers=workers, mp_context=_mp_context()) as ex:
-        yield ex
+        yield wrap(ex)
 
 
 # --- the grid -----------------------------------------------------------------------------------
@@ -220,7 +226,12 @@ def grid_key(spec: ModelSpec, grid: GridSpec, settings: GridSettings, model_hash
 
 def run_grid(spec: ModelSpec, out_dir: str | Path, grid: GridSpec = GridSpec(), settings: GridSettings = GridSettings(),
              *, scheduler: str | None = None, workers: int | None = None, progress: bool = False) -> dict:
-    """Solve every grid point (resuming from the cache) and write ``postures.json`` when complete."""
+    """Solve every grid point (resuming from the cache) and write ``postures.json`` when complete.
+
+    ``progress=True`` turns the console progress on (:mod:`posturemap.progress`)."""
+    if progress:
+        from . import progress as console
+        console.enable()
     out_dir = Path(out_dir)
     model = spec.build()
     neutral = neutral_posture(model)
@@ -242,18 +253,13 @@ def run_grid(spec: ModelSpec, out_dir: str | Path, grid: GridSpec = GridSpec(), 
             else:
                 todo.append((i, j, float(a), float(m)))
     t0 = time.perf_counter()
-    with make_executor(scheduler, workers) as ex:
+    with make_executor(scheduler, workers, label="posture grid") as ex:
         futures = {ex.submit(solve_point, spec, settings, i, j, a, m): (i, j) for i, j, a, m in todo}
-        for n, fut in enumerate(cf.as_completed(futures), 1):
+        for fut in cf.as_completed(futures):
             i, j = futures[fut]
             record = fut.result()
             atomic_write_json(cache / f"point_{i:03d}_{j:03d}.json", record)
             points[(i, j)] = record
-            if progress:
-                print(f"\rgrid: {n}/{len(todo)} points solved ({len(points)}/{ap.size * ml.size} in all)",
-                      end="", file=sys.stderr, flush=True)
-    if progress and todo:
-        print(file=sys.stderr)
     ordered = [points[(i, j)] for i in range(ap.size) for j in range(ml.size)]
     result = {
         "schema": GRID_SCHEMA, "schema_version": GRID_SCHEMA_VERSION, "key": key, "complete": True,

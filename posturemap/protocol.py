@@ -383,7 +383,7 @@ def run_protocol_stage(subject_dir: Path, gains: UpperLimbGains | None = None, *
         if old.get("key") == key and all((out / f"{c}_{t}.npz").exists() for c in CONDITIONS for t in TARGETS):
             return old
     t0 = time.perf_counter()
-    with make_executor(scheduler, workers) as ex:
+    with make_executor(scheduler, workers, label="posture-shift runs") as ex:
         metrics = run_protocol(spec, gains, out, executor=ex)
     summary = {"schema": SUMMARY_SCHEMA, "schema_version": 1, "key": key, "gains": gains.to_dict(),
                "gains_source": gains_source, "targets": {t: target_offset(t, spec.amplitude, spec.diagonal).tolist()
