@@ -233,6 +233,14 @@ def cmd_seed000(args, upto=None):
     print(json.dumps(res, indent=1))
 
 
+def cmd_trajopt(args):
+    cfg = _config(args)
+    scfg = _stage_cfg(args, cfg)
+    out = stage_dir(cfg["study"]["results"], scfg.spec)
+    written = run_studies(Path(cfg["study"]["results"]), out, ("trajopt_lower_bound",))
+    print(json.dumps({"written": [str(p) for p in written]}, indent=1))
+
+
 def cmd_export(args):
     from .pipeline import run_export_stage
     cfg = _config(args)
@@ -301,6 +309,11 @@ def build_parser() -> argparse.ArgumentParser:
                        "writes <results>/nataraj2012/seed000/*.json")
     _common(p)
     p.set_defaults(func=cmd_seed000)
+    p = add("trajopt", "the optimal lower bound of upper-limb effort for the five posture shifts (direct "
+                       "collocation, IPOPT; about 10 min per posture variant); reads the grid, maps, statics and "
+                       "simulations, writes <results>/<subject>/trajopt/ and results/trajopt_lower_bound*.{png,csv,md,json}")
+    _common(p)
+    p.set_defaults(func=cmd_trajopt)
     p = add("export", "the posture follower for embedded use; reads <results>/<subject>/activation_map.json and "
                       "the subject's channel table, writes <results>/<subject>/export/posture_follower.{json,h,c}")
     _common(p)

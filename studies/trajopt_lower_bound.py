@@ -100,8 +100,13 @@ def _guess_fn(problem, sim_path: Path, t_offset: float):
 
 
 def main(results: Path, subject_dir: Path, *, intervals: int = 40, mesh_check: bool = True, replay: bool = True,
-         dynamic_map: bool = True, targets=TARGETS) -> list[Path]:
+         dynamic_map: bool = True, targets=TARGETS, endpoints: str = "least-effort") -> list[Path]:
+    """``endpoints``: the postures the ramps start and end at -- ``"least-effort"`` (the posture held with the
+    least effort at each CoM: the optimum of the protocol) or ``"posture-optimisation"`` (seed 002's posture
+    optimum, the grid's method: the postures the UL command steers to).  Outputs of the latter carry the
+    suffix ``_posture-optimisation``."""
     results, subject_dir = Path(results), Path(subject_dir)
+    suffix = "" if endpoints == "least-effort" else f"_{endpoints}"
     t_start = time.perf_counter()
     log: list = []
     grid = load_grid(subject_dir / "postures.json")
@@ -115,19 +120,19 @@ def main(results: Path, subject_dir: Path, *, intervals: int = 40, mesh_check: b
         timing = dataclasses.replace(timing, window=tuple(summary["config"]["effort_window"]))
     offsets = ({t: np.asarray(summary["targets"][t]) for t in targets} if summary
                else {t: target_offset(t) for t in targets})
-    out = subject_dir / "trajopt"
+    out = subject_dir / "trajopt" / endpoints
     out.mkdir(parents=True, exist_ok=True)
     sims = subject_dir / "simulations"
 
     template = to.PostureShiftProblem(model, muscles, neutral_z, neutral_z, neutral_z, duration=timing.ramp,
                                       n_intervals=intervals)
     c0 = model.com(neutral_z)[:2]
-    z0 = to.shift_endpoint(template, c0, neutral_z)
+    z0 = to.shift_endpoint(template, c0, neutral_z, endpoints)
     hold0 = to.solve_static_hold(template, z0, effort_smoothing=1e-2)
     per_target, samples = {}, []
     for target in targets:
         c1 = c0 + offsets[target]
-        z1 = to.shift_endpoint(template, c1, neutral_z)
+        z1 = to.shift_endpoint(template, c1, neutral_z, endpoints)
         hold1 = to.solve_static_hold(template, z1, effort_smoothing=1e-2)
         up = template.with_(z_start=z0, z_end=z1, label=f"{target} up")
         down = template.with_(z_start=z1, z_end=z0, duration=timing.ramp_back, label=f"{target} back")
@@ -154,6 +159,7 @@ def main(results: Path, subject_dir: Path, *, intervals: int = 40, mesh_check: b
                            "ramp_effort_change": rel(sol_up.mean_effort_N, fine.mean_effort_N),
                            "protocol_effort_N": [bound["mean_effort_N"], bound_fine["mean_effort_N"]],
                            "protocol_effort_change": rel(bound["mean_effort_N"], bound_fine["mean_effort_N"]),
+                           "protocol_effort_change_N": abs(bound["mean_effort_N"] - bound_fine["mean_effort_N"]),
                            "converged": [sol_up.converged, fine.converged]}
         for sol, prob in ((sol_up, up), (sol_down, down)):
             samples.append((sol.com, to.com_velocities(prob, sol), sol.activations))
@@ -180,8 +186,9 @@ def main(results: Path, subject_dir: Path, *, intervals: int = 40, mesh_check: b
     dmap_rec = None
     if dynamic_map and samples:
         dmap = to.fit_dynamic_activation_map(samples, muscles.names, degree=3)
-        atomic_write_json(subject_dir / "dynamic_activation_map.json", dmap.to_dict())
-        dmap_rec = {"fit": dmap.fit, "domain": dmap.domain, "file": str(subject_dir / "dynamic_activation_map.json")}
+        dmap_path = subject_dir / f"dynamic_activation_map{suffix}.json"
+        atomic_write_json(dmap_path, dmap.to_dict())
+        dmap_rec = {"fit": dmap.fit, "domain": dmap.domain, "file": str(dmap_path)}
         if summary:
             try:
                 from posturemap.protocol import ProtocolContext, spec_from_artifacts, tracking_error
@@ -213,18 +220,22 @@ def main(results: Path, subject_dir: Path, *, intervals: int = 40, mesh_check: b
             pct = (100.0 * (e_ul - e) / (e_ul - e_opt)) if (e is not None and e_ul is not None and e_ul > e_opt) else None
             row += ["" if e is None else e, "" if pct is None else pct]
         rows.append(row)
-    csv = atomic_write_csv(results / "trajopt_lower_bound.csv", header, rows)
-    png = results / "trajopt_lower_bound.png"
+    csv = atomic_write_csv(results / f"trajopt_lower_bound{suffix}.csv", header, rows)
+    png = results / f"trajopt_lower_bound{suffix}.png"
     _figure(png, per_target, efforts, targets)
     for rec in per_target.values():
         rec.pop("_solutions")
-    report = {"schema": "posturemap.trajopt_lower_bound", "schema_version": 1, "timing": dataclasses.asdict(timing),
+    tracking = {c: v for c, v in (summary.get("tracking_rms_m", {}) if summary else {}).items()}
+    if dmap_rec and "tracking_rms_m" in dmap_rec:
+        tracking["dynamic_map"] = dmap_rec["tracking_rms_m"]
+    report = {"schema": "posturemap.trajopt_lower_bound", "schema_version": 1, "endpoints": endpoints,
+              "tracking_rms_m": tracking, "timing": dataclasses.asdict(timing),
               "intervals": intervals, "weights": dataclasses.asdict(template.weights),
               "com_tolerance_m": template.com_tolerance, "targets": per_target, "controller_efforts_N": efforts,
               "replay_forward_up": replay_rec, "dynamic_activation_map": dmap_rec, "notes": notes, "log": log,
               "wall_time_s": time.perf_counter() - t_start}
-    js = atomic_write_json(results / "trajopt_lower_bound.json", report)
-    md = atomic_write_text(results / "trajopt_lower_bound.md", _markdown(report, header, rows))
+    js = atomic_write_json(results / f"trajopt_lower_bound{suffix}.json", report)
+    md = atomic_write_text(results / f"trajopt_lower_bound{suffix}.md", _markdown(report, header, rows))
     return [png, csv, md, js]
 
 
@@ -240,7 +251,7 @@ def _figure(path, per_target, efforts, targets):
     ax.set_xticks(x, [TARGET_LABELS[t] for t in targets])
     ax.set_ylabel("mean UL effort, 0.25-30 s (N)")
     ax.set_title("Upper-limb effort: controllers and the optimum", fontsize=9)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=3)
     ctrl = [k for k in keys if k not in ("ul_alone", "optimal")]
     width2 = 0.8 / max(1, len(ctrl))
     for i, k in enumerate(ctrl):
@@ -254,7 +265,7 @@ def _figure(path, per_target, efforts, targets):
     ax2.set_xticks(x, [TARGET_LABELS[t] for t in targets])
     ax2.set_ylabel("% of the possible reduction achieved")
     ax2.set_title("100 (E_UL alone - E) / (E_UL alone - E_optimal)", fontsize=9)
-    ax2.legend(fontsize=7)
+    ax2.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=3)
     savefig(fig, path)
 
 
@@ -267,9 +278,14 @@ def _markdown(report, header, rows) -> str:
     lines = ["# The least upper-limb effort of the five posture shifts (trajectory optimisation)", "",
              "Mean UL effort over 0.25-30 s (N; sum over the shoulders of |force|, the simulator's measure) and the "
              "percent of the possible reduction each controller achieves, 100 (E_UL alone - E) / (E_UL alone - "
-             "E_optimal).  The optimum: least-effort holds + optimal 6-s ramps (excitations and shoulder forces free, "
-             f"CoM within {report['com_tolerance_m'] * 1000:.0f} mm of the commanded ramp, {report['intervals']} "
-             "intervals, trapezoidal collocation, IPOPT).", "",
+             "E_optimal).  The optimum: static holds of the end postures + optimal 6-s ramps between them "
+             f"(excitations and shoulder forces free, CoM within {report['com_tolerance_m'] * 1000:.0f} mm of the "
+             f"commanded ramp, {report['intervals']} intervals, direct collocation, IPOPT); end postures: "
+             + ("the least-effort hold postures at the neutral and target CoM (the protocol's optimum)."
+                if report["endpoints"] == "least-effort" else
+                "seed 002's posture optimisation at the neutral and target CoM (the grid's method; the postures the "
+                "UL command steers to).")
+             + "  Every solve's status is in the second table and in the JSON.", "",
              "| shift | optimum | " + " | ".join(f"{lab} (N, % of possible)" for _, lab in CONTROLLERS) + " |",
              "|---|---|" + "---|" * len(CONTROLLERS)]
     for r in rows:
@@ -286,18 +302,20 @@ def _markdown(report, header, rows) -> str:
                      f"{up['solve_time_s']:.0f} | {bk['status']}, {bk['iterations']}, {bk['solve_time_s']:.0f} |")
     if any("mesh" in rec for rec in report["targets"].values()):
         lines += ["", "## Mesh check (up-ramps, interval halved)", "",
-                  "| shift | ramp objective N -> 2N | change | ramp effort change | protocol effort change |",
-                  "|---|---|---|---|---|"]
+                  "| shift | ramp objective N -> 2N | change | ramp effort change | protocol effort N -> 2N (N) | change |",
+                  "|---|---|---|---|---|---|"]
         for t, rec in report["targets"].items():
             m = rec.get("mesh")
             if m:
                 lines.append(f"| {TARGET_LABELS[t]} | {m['ramp_objective'][0]:.4f} -> {m['ramp_objective'][1]:.4f} | "
                              f"{100 * m['ramp_objective_change']:.1f} % | {100 * m['ramp_effort_change']:.1f} % | "
-                             f"{100 * m['protocol_effort_change']:.2f} % |")
-        lines += ["", "The ramp optimum alone is mesh-sensitive: it holds almost no UL force while the body moves "
-                  "(saturated plantarflexors lengthening give eccentric force) and catches the target posture in the "
-                  "last intervals; the finer the mesh, the shorter the catch.  The protocol's effort, dominated by the "
-                  "holds, is what the table reports."]
+                             f"{m['protocol_effort_N'][0]:.4f} -> {m['protocol_effort_N'][1]:.4f} | "
+                             f"{100 * m['protocol_effort_change']:.2f} % ({1000 * m['protocol_effort_change_N']:.1f} mN) |")
+        lines += ["", "The ramp optimum alone is mesh-sensitive: it uses almost no UL force until the last "
+                  "intervals, then moves quickly into the target posture (the trunk at up to about 0.6 rad/s in the "
+                  "forward shift) while the shoulder force rises to the hold's; the finer the mesh, the shorter this "
+                  "final transient and the smaller its cost.  The protocol's effort, dominated by the holds, is what "
+                  "the table reports; its change is given in N too, as the lateral optima are nearly zero."]
     rp = report.get("replay_forward_up")
     if rp:
         ol, st = rp["open_loop"], rp["stabilised"]
@@ -311,6 +329,16 @@ def _markdown(report, header, rows) -> str:
                   f"* excitations open loop, shoulder forces = optimal + the protocol's UL PD on the deviation: CoM gap max "
                   f"{_fmt(1000 * st['max_com_gap_m'] if st['max_com_gap_m'] is not None else None, 2)} mm, the PD adds "
                   f"{st['mean_extra_effort_N']:.1f} N mean (the optimum: {rp['optimal_mean_effort_N']:.2f} N)"]
+    if report.get("tracking_rms_m"):
+        lines += ["", "## CoM tracking of the controllers (RMS over 0.25-30 s, mm)", "",
+                  "The optimum keeps the CoM within "
+                  f"{report['com_tolerance_m'] * 1000:.0f} mm (per axis) of the commanded ramp at every node; a "
+                  "controller that tracks worse performs a looser task.", "",
+                  "| condition | " + " | ".join(TARGET_LABELS[t] for t in report["targets"]) + " |",
+                  "|---|" + "---|" * len(report["targets"])]
+        for c, d in report["tracking_rms_m"].items():
+            lines.append(f"| {c} | " + " | ".join(_fmt(1000 * d[t] if d.get(t) is not None else None)
+                                                 for t in report["targets"]) + " |")
     dm = report.get("dynamic_activation_map")
     if dm:
         lines += ["", "## Dynamic activation map", "",
@@ -330,6 +358,7 @@ if __name__ == "__main__":
     ap.add_argument("--no-mesh-check", action="store_true")
     ap.add_argument("--no-replay", action="store_true")
     ap.add_argument("--no-dynamic-map", action="store_true")
+    ap.add_argument("--endpoints", default="least-effort", choices=["least-effort", "posture-optimisation"])
     a = ap.parse_args()
     print(main(a.results, a.results / a.subject, intervals=a.intervals, mesh_check=not a.no_mesh_check,
-               replay=not a.no_replay, dynamic_map=not a.no_dynamic_map))
+               replay=not a.no_replay, dynamic_map=not a.no_dynamic_map, endpoints=a.endpoints))

@@ -68,7 +68,7 @@ def test_replay_subcommand_reads_a_log(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("command", ["model", "grid", "fit", "statics", "simulate", "tune", "accel-map", "train",
-                                     "seed000", "export", "view", "reproduce", "replay"])
+                                     "seed000", "trajopt", "export", "view", "reproduce", "replay"])
 def test_every_subcommand_says_what_it_reads_and_writes(command):
     res = subprocess.run([sys.executable, "-m", "posturemap.cli", command, "--help"], capture_output=True, text=True)
     assert res.returncode == 0 and "usage: posturemap" in res.stdout
