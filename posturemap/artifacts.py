@@ -94,6 +94,30 @@ def read_checksummed_json(path, *, schema: str, versions, error: type, what: str
     return payload
 
 
+def read_toml(path_or_name, *, shipped_prefix: str, error: type, what: str, unknown_name: str) -> dict:
+    """A TOML file by path, or a file shipped in ``posturemap/data`` as ``<shipped_prefix><name>.toml``.
+
+    ``error`` is raised with ``unknown_name`` for a name with no shipped file, and with a message
+    naming ``what`` for an unreadable or invalid file."""
+    import tomllib
+    from importlib import resources
+    path = Path(path_or_name)
+    if not path.suffix and not path.exists():
+        shipped = resources.files("posturemap") / "data" / f"{shipped_prefix}{path_or_name}.toml"
+        if not shipped.is_file():
+            raise error(unknown_name)
+        text = shipped.read_text()
+    else:
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise error(f"cannot read {what} file {path}: {exc}") from exc
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{what} file {path_or_name} is not valid TOML: {exc}") from exc
+
+
 def to_json(obj) -> str:
     # allow_nan=False: a NaN must be written as null on purpose, never as the non-standard literal
     return json.dumps(obj, default=_default, indent=1, allow_nan=False)

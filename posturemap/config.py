@@ -9,11 +9,9 @@ anything runs.  Shipped defaults: ``posturemap/data/study_<subject>.toml``.
 from __future__ import annotations
 
 import copy
-import tomllib
-from importlib import resources
 from pathlib import Path
 
-from .artifacts import input_hash
+from .artifacts import input_hash, read_toml
 
 # section -> key -> (type, minimum, maximum, unit, default, description)
 SCHEMA = {
@@ -107,21 +105,8 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
     """Defaults <- the file (a path, or a shipped name like ``audu2014``) <- ``overrides``."""
     data = {}
     if path is not None:
-        p = Path(path)
-        if not p.exists() and not p.suffix:
-            shipped = resources.files("posturemap") / "data" / f"study_{path}.toml"
-            if not shipped.is_file():
-                raise ConfigError(f"no study file {path!r} and no shipped study of that name")
-            text = shipped.read_text()
-        else:
-            try:
-                text = p.read_text()
-            except OSError as exc:
-                raise ConfigError(f"cannot read study file {p}: {exc}") from exc
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"study file {path} is not valid TOML: {exc}") from exc
+        data = read_toml(path, shipped_prefix="study_", error=ConfigError, what="study",
+                         unknown_name=f"no study file {path!r} and no shipped study of that name")
     cfg = validate(merge(defaults(), data))
     if overrides:
         cfg = validate(merge(cfg, overrides))

@@ -18,6 +18,7 @@ caller (the stimulator's safety layer) decides what to do.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 
 import numpy as np
@@ -38,8 +39,8 @@ class Observation:
     q: np.ndarray | None = None              # Pinocchio configuration
 
 
-class Controller:
-    """Base class: subclasses implement :meth:`compute`."""
+class Controller(abc.ABC):
+    """Abstract base: subclasses implement :meth:`compute`; :meth:`update` checks input and output."""
 
     name = "controller"
     update_period = UPDATE_PERIOD
@@ -59,8 +60,9 @@ class Controller:
             raise RuntimeError(f"{self.name} produced {u.shape} excitations for {len(self.muscle_names)} muscles")
         return np.clip(u, 0.0, 1.0)
 
+    @abc.abstractmethod
     def compute(self, obs: Observation) -> np.ndarray:
-        raise NotImplementedError
+        """Excitations (one per muscle of ``muscle_names``) for an observation already checked finite."""
 
 
 class NoStimulation(Controller):

@@ -12,9 +12,10 @@ range, so a typo never silently falls back to a default.
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from importlib import resources
 from pathlib import Path
+
+from .artifacts import read_toml
 
 GRAVITY = 9.80665  # m/s^2, standard gravity (used to turn a weight in N into a mass)
 
@@ -107,21 +108,9 @@ def subject_from_dict(data: dict) -> Subject:
 
 def load_subject(path_or_name: str | Path) -> Subject:
     """Load a subject TOML file, or a shipped subject by name (``audu2014``, ``nataraj2012``)."""
-    path = Path(path_or_name)
-    if not path.suffix and not path.exists():
-        shipped = resources.files("posturemap") / "data" / f"subject_{path_or_name}.toml"
-        if not shipped.is_file():
-            raise SubjectError(f"no shipped subject named {str(path_or_name)!r}; shipped: {', '.join(shipped_subjects())}")
-        text = shipped.read_text()
-    else:
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise SubjectError(f"cannot read subject file {path}: {exc}") from exc
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SubjectError(f"subject file {path_or_name} is not valid TOML: {exc}") from exc
+    data = read_toml(path_or_name, shipped_prefix="subject_", error=SubjectError, what="subject",
+                     unknown_name=f"no shipped subject named {str(path_or_name)!r}; "
+                                  f"shipped: {', '.join(shipped_subjects())}")
     if "subject" not in data:
         raise SubjectError(f"subject file {path_or_name} has no [subject] table")
     return subject_from_dict(data["subject"])
