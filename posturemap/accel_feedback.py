@@ -418,32 +418,45 @@ def evaluation_stage(out_dir, n_trials: int = 30) -> dict:
     return _cached(out_dir / "evaluation.json", key, compute)
 
 
+ANN_CONDITIONS = ("ann_feedback", "ann_feedback_no_deadband")
+
+
 def posture_shift_stage(subject_dir, gains: DirectionalGains = SEED_EXTERNAL_GAINS, train_settings=None) -> dict:
-    """Seed 002's posture-shift protocol with this controller as the third condition (beside baseline and the
-    posture follower): ``seed000_posture_shift.json`` in the seed-002 subject's folder.
+    """Seed 002's posture-shift protocol with this controller as a further condition (beside upper limbs
+    alone, baseline and the posture follower): ``seed000_posture_shift.json`` in the seed-002 subject's
+    folder, the runs as ``simulations/ann_feedback*_<target>.npz`` and the network as
+    ``seed000_posture_shift_ann.json``.
 
     The seed-002 subject has no seed-000 Table 1, so the map is built as seed 000's simulation companion
     did: instantaneous induced accelerations from the equations of motion, every channel, with the standing
     minimum of each channel set to the pulse width that gives the seed-002 baseline activation (feedback
     adds stimulation on top of the baseline); the CoM acceleration is the model's (no sensors); both arms
-    on the walker as in seed 002."""
+    on the walker as in seed 002, with the upper-limb gains of the protocol stage (``protocol_summary.json``:
+    the gain search's) so the efforts compare with its three conditions, which are read from there.
+    ``ann_feedback`` keeps seed 000's deadband (15 % of the map's maxima); ``ann_feedback_no_deadband``
+    shows what the same feedback does when it acts on every sensed acceleration."""
     from pathlib import Path
 
     from .accel_map import AccelMapProblem, solve_grid, zonotope_polygon
     from .accelerometers import TrueComAcceleration
-    from .ann import TrainSettings, train_ann
-    from .artifacts import input_hash
+    from .ann import TrainSettings, save_ann, train_ann
+    from .artifacts import input_hash, read_json
     from .channels import ChannelTable
     from .induced import induced_accelerations
     from .perturbations import with_loaded_dynamics
-    from .protocol import CONDITIONS, TARGETS, ProtocolContext, run_one, spec_from_artifacts
+    from .protocol import CONDITIONS, TARGETS, ProtocolContext, run_one, spec_from_artifacts, tracking_error
     from .simulation import Simulator
     from .stimulator import ActivationAdapter, table_for_subject
     from .upper_limb import UpperLimbGains, UpperLimbPD
     subject_dir = Path(subject_dir)
     spec = spec_from_artifacts(subject_dir)
-    key = input_hash("posture_shift", 2, dataclasses.asdict(gains), (subject_dir / "joint_angle_map.json").read_text(),
-                     (subject_dir / "activation_map.json").read_text(), spec.baseline_activations)
+    summary_path = subject_dir / "protocol_summary.json"
+    protocol = read_json(summary_path) if summary_path.exists() else None
+    ul = UpperLimbGains.from_dict(protocol["gains"]) if protocol else UpperLimbGains.paper()
+    key = input_hash("posture_shift", 3, dataclasses.asdict(gains), (subject_dir / "joint_angle_map.json").read_text(),
+                     (subject_dir / "activation_map.json").read_text(), spec.baseline_activations, ul.to_dict(),
+                     protocol.get("key") if protocol else None)
+    sims = subject_dir / "simulations"
 
     def compute():
         ctx = ProtocolContext.get(spec)
@@ -457,28 +470,43 @@ def posture_shift_stage(subject_dir, gains: DirectionalGains = SEED_EXTERNAL_GAI
         poly = zonotope_polygon(problem)
         X, Y = grid.feasible_data()
         net = train_ann(X, Y, problem.names, train_settings or TrainSettings(), polygon=poly,
-                        metadata={"directional_maxima": map_maxima_from_polygon(poly)})
-        ul = UpperLimbGains.paper()
+                        metadata={"directional_maxima": map_maxima_from_polygon(poly), "model_hash": ctx.model.model_hash,
+                                  "note": "seed 000's controller on the seed-002 subject (simulated)"})
+        save_ann(net, subject_dir / "seed000_posture_shift_ann.json")
         sim = with_loaded_dynamics(Simulator(ctx.model, ctx.muscles, ctx.neutral.z, spec.config,
                                              UpperLimbPD(ul, spec.n_filter, spec.config.upper_limb_period)))
-        ctrl = AccelerationFeedback(net, table, ctx.muscles.names, gains=gains,
-                                    estimator=TrueComAcceleration(sim.dynamics, ctx.model), log=True)
-        active, peak_acc = {}, {}
-        effort = {}
+        sims.mkdir(parents=True, exist_ok=True)
+        window = spec.config.effort_window
+        effort, tracking, active, peak_acc, failed = {}, {}, {}, {}, []
         for t in TARGETS:
-            row = {c: run_one(spec, c, t, ul.as_vector().tolist())["mean_effort_N"] for c in CONDITIONS}
-            res = sim.run(ctrl, ctx.command(t), label=f"ann_feedback/{t}")
-            row["ann_feedback"] = None if res.metrics["failed"] else res.metrics["mean_effort_N"]
+            if protocol:
+                row = {c: protocol["efforts_N"].get(c, {}).get(t) for c in CONDITIONS}
+            else:
+                row = {c: run_one(spec, c, t, ul.as_vector().tolist())["mean_effort_N"] for c in CONDITIONS}
+            for cond, deadband in zip(ANN_CONDITIONS, (DEADBAND_FRACTION, 0.0)):
+                ctrl = AccelerationFeedback(net, table, ctx.muscles.names, gains=gains, deadband=deadband,
+                                            estimator=TrueComAcceleration(sim.dynamics, ctx.model), log=True)
+                res = sim.run(ctrl, ctx.command(t), label=f"{cond}/{t}")
+                res.save(sims / f"{cond}_{t}.npz", dtype=np.float32)
+                if res.metrics["failed"]:
+                    failed.append(f"{cond}/{t}: {res.metrics['failure']}")
+                    row[cond] = None
+                else:
+                    row[cond] = res.metrics["mean_effort_N"]
+                    tracking.setdefault(cond, {})[t] = tracking_error(res, window)["rms_m"]
+                active.setdefault(cond, {})[t] = float(np.mean([e["W"].max() > 0 for e in ctrl.log]))
+                peak_acc.setdefault(cond, {})[t] = float(1e3 * np.max(np.abs([e["acc"] for e in ctrl.log])))
             effort[t] = row
-            active[t] = float(np.mean([e["W"].max() > 0 for e in ctrl.log]))
-            peak_acc[t] = float(1e3 * np.max(np.abs([e["acc"] for e in ctrl.log])))
-        return {"schema": "posturemap.posture_shift_feedback", "schema_version": 1,
-                "conditions": list(CONDITIONS) + ["ann_feedback"], "effort_N": effort,
-                "gains": dataclasses.asdict(gains), "channels": list(problem.names),
+        return {"schema": "posturemap.posture_shift_feedback", "schema_version": 2,
+                "conditions": list(CONDITIONS) + list(ANN_CONDITIONS), "effort_N": effort, "tracking_rms_m": tracking,
+                "failed": failed, "gains": dataclasses.asdict(gains), "upper_limb_gains": ul.to_dict(),
+                "upper_limb_gains_source": "protocol_summary.json" if protocol else "seed 002 (paper)",
+                "protocol_key": protocol.get("key") if protocol else None,
+                "channels": list(problem.names), "network": "seed000_posture_shift_ann.json",
                 "map": {"n_feasible": grid.n_feasible, "n_targets": int(len(grid.targets))},
                 "ann_output_error_W": net.training["output_error_W"],
                 "fraction_of_updates_active": active, "peak_sensed_acceleration_mm_s2": peak_acc,
                 "deadband_mm_s2": {k: 1e3 * DEADBAND_FRACTION * v for k, v in map_maxima_from_polygon(poly).items()},
-                "note": "seed 002 protocol (30-s shifts to five targets, both arms), our model; the ANN condition "
-                        "adds stimulation on top of the seed-002 baseline"}
+                "note": "seed 002 protocol (30-s shifts to five targets, both arms), our model; the ANN conditions add "
+                        "stimulation on top of the seed-002 baseline; ann_feedback_no_deadband is our variant"}
     return _cached(subject_dir / "seed000_posture_shift.json", key, compute)

@@ -41,6 +41,7 @@ import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
 from .artifacts import read_checksummed_json, write_checksummed_json
+from .blas import limit_blas_threads
 
 SCHEMA = "posturemap.ann"
 SCHEMA_VERSION = 1
@@ -49,69 +50,6 @@ SEED_ERROR = {"mean": 0.0036, "sd": 0.0698}
 INPUTS = ({"name": "com_acc_ap", "unit": "m/s^2", "axis": "anterior (+) / posterior (-)"},
           {"name": "com_acc_ml", "unit": "m/s^2", "axis": "left (+) / right (-)"})
 OUTPUT_UNIT = "normalised stimulation: 0 = standing-minimum pulse width, 1 = maximum"
-
-
-# --- BLAS threads -----------------------------------------------------------------------------------
-def _openblas_handles():
-    """(set, get) function pairs of the OpenBLAS copies loaded by numpy and scipy (via ctypes)."""
-    import ctypes
-    import glob
-    import os
-    import sys
-    out = []
-    for mod in ("numpy", "scipy"):
-        m = sys.modules.get(mod)
-        if m is None or not getattr(m, "__file__", None):
-            continue
-        libdir = os.path.join(os.path.dirname(os.path.dirname(m.__file__)), f"{mod}.libs")
-        for path in glob.glob(os.path.join(libdir, "libscipy_openblas*.so*")) + glob.glob(
-                os.path.join(libdir, "libopenblas*.so*")):
-            try:
-                lib = ctypes.CDLL(path)
-            except OSError:
-                continue
-            for setter, getter in (("scipy_openblas_set_num_threads64_", "scipy_openblas_get_num_threads64_"),
-                                   ("scipy_openblas_set_num_threads", "scipy_openblas_get_num_threads"),
-                                   ("openblas_set_num_threads", "openblas_get_num_threads")):
-                if hasattr(lib, setter) and hasattr(lib, getter):
-                    out.append((getattr(lib, setter), getattr(lib, getter)))
-                    break
-    return out
-
-
-class limit_blas_threads:
-    """Context manager: run OpenBLAS single-threaded (or ``n`` threads), then restore.
-
-    The LM epoch is a handful of small matrix products; on a busy 2-core machine
-    OpenBLAS's threads spin against each other and make training ~10x slower.
-    A no-op when no OpenBLAS library is found.
-    """
-
-    def __init__(self, n: int = 1):
-        self.n = int(n)
-        self._saved = []
-
-    def __enter__(self):
-        try:
-            handles = _openblas_handles()
-        except Exception:   # never let thread tuning break a computation
-            handles = []
-        for setter, getter in handles:
-            try:
-                self._saved.append((setter, int(getter())))
-                setter(self.n)
-            except Exception:
-                pass
-        return self
-
-    def __exit__(self, *exc):
-        for setter, n in self._saved:
-            try:
-                setter(n)
-            except Exception:
-                pass
-        self._saved = []
-        return False
 
 
 class AnnFileError(ValueError):

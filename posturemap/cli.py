@@ -32,6 +32,10 @@ QUICK_SEED000 = {"induced_trials": 6, "regression_reps": 2, "regression_shifts":
                  "evaluation_trials": 3}
 # seed 000's studies, run on <results>/<seed000 subject>/ after its stages
 STUDIES_000 = ("table1_induced", "fig5_accel_map", "table2_regression", "fig7_tuning", "fig8_9_evaluation")
+# the trajectory-optimisation lower bound (after both seeds: it compares their controllers)
+STUDIES_TRAJOPT = ("trajopt_lower_bound",)
+# --quick: one shift on a coarse mesh, the mesh check without refinement, no replay
+QUICK_TRAJOPT = {"targets": "forward", "intervals": 20, "refine_rounds": 0, "replay": False}
 
 
 def _studies_dir() -> Path:
@@ -76,6 +80,15 @@ def _grid_opts(p):
     p.add_argument("--degree", type=int, default=None, help="degree of the joint-angle map (seed 002: 2)")
 
 
+def _trajopt_opts(p):
+    p.add_argument("--intervals", type=int, default=None, help="first collocation mesh of every ramp (trajopt)")
+    p.add_argument("--endpoints", default=None, choices=["least-effort", "posture-optimisation"],
+                   help="end postures of the ramps (trajopt)")
+    p.add_argument("--targets", default=None, help="'all' or comma-separated shifts, e.g. forward,left (trajopt)")
+    p.add_argument("--refine-rounds", type=int, default=None, help="adaptive mesh refinements per ramp (trajopt)")
+    p.add_argument("--no-mesh-check", action="store_true", help="skip the mesh check and refinement (trajopt)")
+
+
 def _overrides(args) -> dict:
     o = {"study": {}, "grid": {}, "maps": {}}
     for key, attr in (("subject", "subject"), ("workers", "workers"), ("scheduler", "scheduler")):
@@ -92,10 +105,20 @@ def _overrides(args) -> dict:
             o["grid"][key] = getattr(args, attr)
     if getattr(args, "degree", None) is not None:
         o["maps"]["joint_degree"] = args.degree
+    o["trajopt"] = {}
     if getattr(args, "quick", False):
         o["grid"].update({k: v for k, v in QUICK_GRID.items() if k not in o["grid"]})
         o["gains"] = dict(QUICK_GAINS)
         o["seed000"] = dict(QUICK_SEED000)
+        o["trajopt"] = dict(QUICK_TRAJOPT)
+    for key, attr in (("intervals", "intervals"), ("endpoints", "endpoints"), ("targets", "targets"),
+                      ("refine_rounds", "refine_rounds")):
+        if getattr(args, attr, None) is not None:
+            o["trajopt"][key] = getattr(args, attr)
+    if getattr(args, "no_mesh_check", False):
+        o["trajopt"]["mesh_check"] = False
+    if getattr(args, "no_trajopt", False):
+        o["trajopt"]["run"] = False
     return {k: v for k, v in o.items() if v}
 
 
@@ -190,6 +213,10 @@ def cmd_reproduce(args):
         t = time.perf_counter()
         written += run_export_stage(Path(res["out"]), cfg["study"]["subject"])
         timings["export"] = time.perf_counter() - t
+    if scfg.spec.kind == "human" and cfg["trajopt"]["run"]:
+        t = time.perf_counter()
+        written += _run_trajopt(args, cfg, Path(res["out"]))
+        timings["trajopt_lower_bound"] = time.perf_counter() - t
     if not args.no_html:
         from .grid import load_grid
         from .viewer import write_static_html
@@ -201,7 +228,7 @@ def cmd_reproduce(args):
         timings["meshcat_page"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
     manifest = write_manifest(results, cfg, summaries, timings, Path(__file__).resolve().parents[1])
-    report = write_report(results, manifest, order=STUDIES + STUDIES_000)
+    report = write_report(results, manifest, order=STUDIES + STUDIES_000 + STUDIES_TRAJOPT)
     written += [manifest, report]
     print(json.dumps({**res, "written": [str(p) for p in written], "total_s": timings["total"]}, indent=1))
 
@@ -233,11 +260,30 @@ def cmd_seed000(args, upto=None):
     print(json.dumps(res, indent=1))
 
 
+def _run_trajopt(args, cfg, out: Path) -> list[Path]:
+    from .lower_bound import LowerBoundSettings, run_lower_bound_stage
+    settings = LowerBoundSettings.from_config(cfg["trajopt"])
+    kw = {k: v for k, v in _run_kwargs(args, cfg).items() if k != "progress"}
+    rep = run_lower_bound_stage(out, settings, **kw)
+    log.info("trajopt lower bound: %.0f s; %s", rep["wall_time_s"], "; ".join(rep["notes"]) or "no notes")
+    folder = str(_studies_dir().parent)
+    if folder not in sys.path:
+        sys.path.insert(0, folder)
+    study = importlib.import_module("studies.trajopt_lower_bound")
+    written = [Path(p) for p in study.main(Path(cfg["study"]["results"]), out, endpoints=settings.endpoints)]
+    return written + [out / f"lower_bound{settings.suffix}.json"]
+
+
 def cmd_trajopt(args):
     cfg = _config(args)
     scfg = _stage_cfg(args, cfg)
+    if scfg.spec.kind != "human":
+        raise ValueError("the trajectory optimisation needs a posturemap human subject (muscles), not a robot")
     out = stage_dir(cfg["study"]["results"], scfg.spec)
-    written = run_studies(Path(cfg["study"]["results"]), out, ("trajopt_lower_bound",))
+    for name in ("postures.json", "protocol_summary.json"):
+        if not (out / name).exists():
+            raise FileNotFoundError(f"{out / name} is missing: run 'posturemap simulate' (or reproduce) first")
+    written = _run_trajopt(args, cfg, out)
     print(json.dumps({"written": [str(p) for p in written]}, indent=1))
 
 
@@ -310,9 +356,12 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     p.set_defaults(func=cmd_seed000)
     p = add("trajopt", "the optimal lower bound of upper-limb effort for the five posture shifts (direct "
-                       "collocation, IPOPT; about 10 min per posture variant); reads the grid, maps, statics and "
-                       "simulations, writes <results>/<subject>/trajopt/ and results/trajopt_lower_bound*.{png,csv,md,json}")
+                       "collocation, IPOPT, adaptive mesh refinement; settings in the study's [trajopt]); reads "
+                       "postures.json, protocol_summary.json, simulations/ and seed000_posture_shift.json, writes "
+                       "<results>/<subject>/{trajopt/,lower_bound*.json,dynamic_activation_map*.json} and "
+                       "results/trajopt_lower_bound*.{png,csv,md}")
     _common(p)
+    _trajopt_opts(p)
     p.set_defaults(func=cmd_trajopt)
     p = add("export", "the posture follower for embedded use; reads <results>/<subject>/activation_map.json and "
                       "the subject's channel table, writes <results>/<subject>/export/posture_follower.{json,h,c}")
@@ -329,6 +378,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="coarse grid (4 cm) and 4 starts: a fast smoke run")
     p.add_argument("--no-html", action="store_true", help="skip the meshcat HTML page")
     p.add_argument("--seed002-only", action="store_true", help="skip seed 000's CoM-acceleration feedback stages")
+    p.add_argument("--no-trajopt", action="store_true", help="skip the trajectory-optimisation lower bound")
+    _trajopt_opts(p)
     p.set_defaults(func=cmd_reproduce)
     return ap
 

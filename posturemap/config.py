@@ -55,6 +55,19 @@ SCHEMA = {
         "tuning_shifts": (int, 1, 100, "shifts", 10, "shifts per correction factor in the tuning sweep (seed: 10)"),
         "evaluation_trials": (int, 1, 1000, "trials", 30, "trials per movement type in the evaluation (seed: 30)"),
     },
+    "trajopt": {
+        "run": (bool, None, None, "", True, "run the trajectory-optimisation lower bound in reproduce"),
+        "intervals": (int, 4, 400, "intervals", 40, "first collocation mesh of every 6-s ramp"),
+        "endpoints": (str, None, None, "", "least-effort",
+                      "postures the ramps start and end at: least-effort or posture-optimisation"),
+        "targets": (str, None, None, "", "all", "shifts to solve: all, or a comma-separated list of targets"),
+        "mesh_check": (bool, None, None, "", True, "halve every interval and compare (the 1 % criterion)"),
+        "refine_rounds": (int, 0, 10, "rounds", 3, "adaptive mesh refinements per ramp (0: mesh check only)"),
+        "mesh_threshold": (float, 1e-4, 0.5, "fraction", 0.01, "largest change of the optimum when halving"),
+        "max_intervals": (int, 4, 2000, "intervals", 200, "refinement stops at this many intervals"),
+        "replay": (bool, None, None, "", True, "replay the forward up-ramp in the simulator's dynamics"),
+        "dynamic_map": (bool, None, None, "", True, "fit and simulate the dynamic activation map"),
+    },
 }
 
 
@@ -74,7 +87,7 @@ def _check(section: str, key: str, value):
     typ, lo, hi, unit, _, what = SCHEMA[section][key]
     if typ is float and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)
-    if not isinstance(value, typ) or isinstance(value, bool):
+    if not isinstance(value, typ) or (isinstance(value, bool) and typ is not bool):
         raise ConfigError(f"{section}.{key} ({what}) must be a {typ.__name__}"
                           f"{' in ' + unit if unit else ''}, got {value!r}")
     if lo is not None and not (lo <= value <= hi):
@@ -98,6 +111,11 @@ def validate(cfg: dict) -> dict:
     if g["ap_max"] < g["ap_min"] or g["ml_max"] < g["ml_min"]:
         raise ConfigError(f"grid ranges need min <= max: ap [{g['ap_min']}, {g['ap_max']}], "
                           f"ml [{g['ml_min']}, {g['ml_max']}]")
+    from .lower_bound import LowerBoundSettings
+    try:
+        LowerBoundSettings.from_config(cfg["trajopt"])
+    except ValueError as exc:
+        raise ConfigError(f"[trajopt]: {exc}") from None
     return cfg
 
 

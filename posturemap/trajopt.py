@@ -31,7 +31,8 @@ The optimal control problem (:class:`PostureShiftProblem` declares it,
   Muscles: :class:`posturemap.muscles.MuscleSet` (Hill, force-length and
   force-velocity); passive joint moments: the simulator's
   :class:`~posturemap.simulation.PassiveJoints` about its neutral posture.
-* transcription: direct collocation on a uniform mesh, controls piecewise linear;
+* transcription: direct collocation on a uniform mesh or one given as interval fractions
+  (``mesh``; :func:`refine_mesh` builds one adaptively), controls piecewise linear;
   trapezoidal for ``z`` and ``v``, backward Euler for the activations (their time
   constants, 15-60 ms, are shorter than a mesh interval, and backward Euler is
   L-stable: no zig-zag; ``activation_scheme="trapezoidal"`` is available).
@@ -89,6 +90,7 @@ import numpy as np
 
 from . import muscles as muscles_module
 from .artifacts import atomic_write_json
+from .blas import limit_blas_threads
 from .controllers import UPDATE_PERIOD, Controller, Observation
 from .dynamics_sym import DynamicsFunctions
 from .model import StandingModel
@@ -152,6 +154,7 @@ class PostureShiftProblem:
     hold_before: float = 0.0              # s at the start posture before the ramp (CoM held at the start)
     hold_after: float = 0.0               # s at the end posture after the ramp (CoM held at the end)
     n_intervals: int = 40
+    mesh: tuple | None = None             # interval lengths as fractions of the horizon (None: uniform)
     com_tracking: str = "ramp"            # "ramp" or "endpoints"
     com_tolerance: float = 0.005          # m, per axis, around the ramp at interior nodes
     weights: TrajOptWeights = TrajOptWeights()
@@ -178,6 +181,16 @@ class PostureShiftProblem:
         if not (isinstance(self.n_intervals, (int, np.integer)) and not isinstance(self.n_intervals, bool)
                 and self.n_intervals >= 2):
             raise TrajOptError(f"n_intervals must be an integer >= 2, got {self.n_intervals!r}")
+        if self.mesh is not None:
+            try:
+                mesh = tuple(float(x) for x in self.mesh)
+            except (TypeError, ValueError):
+                raise TrajOptError(f"mesh must be a sequence of interval fractions, got {self.mesh!r}") from None
+            if len(mesh) != self.n_intervals:
+                raise TrajOptError(f"mesh has {len(mesh)} intervals, n_intervals is {self.n_intervals}")
+            if not all(np.isfinite(x) and x > 0 for x in mesh) or abs(sum(mesh) - 1.0) > 1e-9:
+                raise TrajOptError("mesh fractions must be > 0 and sum to 1")
+            object.__setattr__(self, "mesh", tuple(x / sum(mesh) for x in mesh))
         if self.activation_scheme not in ("backward-euler", "trapezoidal"):
             raise TrajOptError(f"activation_scheme must be 'backward-euler' or 'trapezoidal', got {self.activation_scheme!r}")
         if not (np.isfinite(self.duration) and self.duration > 0):
@@ -215,7 +228,30 @@ class PostureShiftProblem:
 
     @property
     def times(self) -> np.ndarray:
-        return np.linspace(0.0, self.horizon, self.n_intervals + 1)
+        if self.mesh is None:
+            return np.linspace(0.0, self.horizon, self.n_intervals + 1)
+        return self.horizon * np.concatenate([[0.0], np.cumsum(self.mesh)])
+
+    @property
+    def interval_lengths(self) -> np.ndarray:
+        """h_k (s), k = 0..N-1."""
+        return np.diff(self.times)
+
+    def split(self, intervals) -> "PostureShiftProblem":
+        """The problem on a mesh with each of ``intervals`` (indices) cut in half."""
+        cut = set(int(k) for k in intervals)
+        if any(k < 0 or k >= self.n_intervals for k in cut):
+            raise TrajOptError(f"interval indices must be in 0..{self.n_intervals - 1}")
+        frac = self.interval_lengths / self.horizon
+        mesh = []
+        for k, f in enumerate(frac):
+            mesh += [f / 2, f / 2] if k in cut else [f]
+        uniform = np.allclose(mesh, mesh[0], rtol=1e-12, atol=0.0)
+        return self.with_(n_intervals=len(mesh), mesh=None if uniform else tuple(mesh))
+
+    def halved(self) -> "PostureShiftProblem":
+        """The problem with every interval cut in half (the mesh check's finer mesh)."""
+        return self.split(range(self.n_intervals))
 
     @property
     def horizon(self) -> float:
@@ -246,6 +282,7 @@ class PostureShiftProblem:
                 "muscles": list(self.muscles.names), "strength_scale": float(self.muscles.strength_scale),
                 "duration_s": self.duration, "hold_before_s": self.hold_before, "hold_after_s": self.hold_after,
                 "horizon_s": self.horizon, "n_intervals": int(self.n_intervals),
+                "mesh": None if self.mesh is None else list(self.mesh),
                 "com_tracking": self.com_tracking, "com_tolerance_m": self.com_tolerance,
                 "com_start": self.com_start.tolist(), "com_end": self.com_end.tolist(),
                 "weights": dataclasses.asdict(self.weights), "passive": passive,
@@ -435,7 +472,7 @@ class _ShiftNLP:
         nx, nu, nw, nz, nv, nm = ph.nx, ph.nu, ph.nw, ph.nz, ph.nv, ph.nm
         ny = nx + nu + nw
         self.ny = ny
-        h = problem.horizon / N
+        h = problem.interval_lengths                        # (N,) s
         Y = ca.MX.sym("Y", ny, n1)
         X, U, W = Y[0:nx, :], Y[nx:nx + nu, :], Y[nx + nu:, :]
         # parameters: z_start, z_end, com reference (2 x n1), com tolerance, tangent bases at both ends
@@ -451,7 +488,8 @@ class _ShiftNLP:
         mapped = ph.node.map(n1)
         xdot, gpath, com, effort, e2, a2, acc2 = mapped(X, U, W)
         cL, cR = self.scheme_weights(problem)
-        defects = X[:, 1:] - X[:, :-1] - h * (ca.DM(cL) * xdot[:, :-1] + ca.DM(cR) * xdot[:, 1:])
+        Hrow = ca.DM(np.tile(h, (nx, 1)))
+        defects = X[:, 1:] - X[:, :-1] - Hrow * (ca.DM(cL) * xdot[:, :-1] + ca.DM(cR) * xdot[:, 1:])
         g, lbg, ubg, self.g_blocks = [], [], [], {}
 
         def add(name, expr, lo, hi):
@@ -478,13 +516,14 @@ class _ShiftNLP:
             add("end_acceleration", ca.mtimes(p_Pv1, W[0:nv, N]), 0.0, 0.0)
             add("start_activation", X[nz + nv:, 0] - U[0:nm, 0], 0.0, 0.0)
             add("end_activation", X[nz + nv:, N] - U[0:nm, N], 0.0, 0.0)
-        quad = np.full(n1, h)
-        quad[0] = quad[-1] = 0.5 * h
+        quad = np.zeros(n1)                                 # trapezoid weights of a mean over the horizon
+        quad[:-1] += 0.5 * h
+        quad[1:] += 0.5 * h
         quad = quad / problem.horizon
         wts = problem.weights
         self.mean_effort_expr = ca.mtimes(effort, ca.DM(quad))
         dF = FORCE_SCALE * (U[nm:, 1:] - U[nm:, :-1])
-        self.force_rate_expr = ca.sumsqr(dF) / (h * problem.horizon)
+        self.force_rate_expr = ca.sum2(ca.sum1(dF ** 2) / ca.DM(h).T) / problem.horizon
         J = (wts.effort * self.mean_effort_expr + wts.excitation * ca.mtimes(e2, ca.DM(quad))
              + wts.activation * ca.mtimes(a2, ca.DM(quad)) + wts.acceleration * ca.mtimes(acc2, ca.DM(quad))
              + wts.force_rate * self.force_rate_expr)
@@ -525,7 +564,7 @@ class _ShiftNLP:
         """jac_g(x, p) -> (g, dg/dx) assembled from one per-node Jacobian mapped over the nodes."""
         ph, N, ny, nx = self.ph, self.N, self.ny, self.ph.nx
         n1 = N + 1
-        h = problem.horizon / N
+        h = problem.interval_lengths
         Fb, Gb, Cb = ph.node_jacobian().map(n1)(Y)
         Fd = ca.diagcat(*ca.horzsplit(Fb, ny))                   # (nx n1) x (ny n1)
         select = np.zeros((nx * N, ny * n1))
@@ -533,10 +572,11 @@ class _ShiftNLP:
             select[k * nx:(k + 1) * nx, k * ny:k * ny + nx] = -np.eye(nx)
             select[k * nx:(k + 1) * nx, (k + 1) * ny:(k + 1) * ny + nx] = np.eye(nx)
         cL, cR = self.scheme_weights(problem)
-        DL = ca.DM(np.diag(np.tile(cL, N)))
-        DR = ca.DM(np.diag(np.tile(cR, N)))
-        J_def = ca.sparsify(ca.DM(select)) - h * (ca.mtimes(ca.sparsify(DL), Fd[0:nx * N, :])
-                                                  + ca.mtimes(ca.sparsify(DR), Fd[nx:nx * n1, :]))
+        hk = np.repeat(h, nx)                                  # each defect row's interval length
+        DL = ca.DM(np.diag(np.tile(cL, N) * hk))
+        DR = ca.DM(np.diag(np.tile(cR, N) * hk))
+        J_def = ca.sparsify(ca.DM(select)) - (ca.mtimes(ca.sparsify(DL), Fd[0:nx * N, :])
+                                              + ca.mtimes(ca.sparsify(DR), Fd[nx:nx * n1, :]))
         blocks = [J_def, ca.diagcat(*ca.horzsplit(Gb, ny))]
         if track:
             Cd = ca.diagcat(*ca.horzsplit(Cb, ny))[2:2 * N, :]
@@ -549,15 +589,15 @@ class _ShiftNLP:
         """hess_lag(x, p, lam_f, lam_g): upper triangle of the block-diagonal Hessian of the Lagrangian."""
         ph, N, ny = self.ph, self.N, self.ny
         n1 = N + 1
-        h = problem.horizon / N
+        h = problem.interval_lengths
         node_H = ph.node_hessian(problem.weights)
         lam_f = ca.MX.sym("lam_f")
         lam_g = ca.MX.sym("lam_g", self.n_constraints)
         a, b = self.g_blocks["defects"]
-        lam_def = ca.reshape(lam_g[a:b], ph.nx, N)
+        lam_h = ca.reshape(lam_g[a:b], ph.nx, N) * ca.DM(np.tile(h, (ph.nx, 1)))   # h_k lam_k
         zero = ca.MX.zeros(ph.nx, 1)
         cL, cR = self.scheme_weights(problem)
-        m = -h * (ca.DM(cR) * ca.horzcat(zero, lam_def) + ca.DM(cL) * ca.horzcat(lam_def, zero))
+        m = -(ca.DM(cR) * ca.horzcat(zero, lam_h) + ca.DM(cL) * ca.horzcat(lam_h, zero))
         a, b = self.g_blocks["dynamics_and_welds"]
         lam_path = ca.reshape(lam_g[a:b], ph.n_path, n1)
         if track:
@@ -622,7 +662,7 @@ class _ShiftNLP:
 
 
 def _nlp_for(problem: PostureShiftProblem, hessian, ipopt_options, expand=False) -> _ShiftNLP:
-    key = (_physics_key(problem), int(problem.n_intervals), float(problem.horizon), problem.com_tracking,
+    key = (_physics_key(problem), int(problem.n_intervals), problem.mesh, float(problem.horizon), problem.com_tracking,
            problem.rest_at_ends, problem.activation_scheme, dataclasses.astuple(problem.weights), hessian,
            json.dumps(ipopt_options, sort_keys=True), expand)
     hit = _NLP_CACHE.pop(key, None)
@@ -886,7 +926,8 @@ def solve_posture_shift(problem: PostureShiftProblem, initial_guess=None, *, hes
     lbx, ubx = nlp.bounds(problem)
     x0 = np.clip(nlp.pack(X0, U0, W0), lbx, ubx)
     t0 = time.perf_counter()
-    sol = nlp.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+    with limit_blas_threads(1):     # deterministic KKT solves, and faster on small systems (posturemap.blas)
+        sol = nlp.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg)
     solve_time = time.perf_counter() - t0
     stats = nlp.solver.stats()
     x = np.array(sol["x"]).ravel()
@@ -941,7 +982,7 @@ def mesh_convergence(problem: PostureShiftProblem, coarse: PostureShiftSolution 
     the objective and the mean effort each changed by less than ``threshold`` (relative).
     """
     coarse = coarse if coarse is not None else solve_posture_shift(problem, **solve_kw)
-    fine_problem = problem.with_(n_intervals=2 * int(problem.n_intervals))
+    fine_problem = problem.halved()
     fine = solve_posture_shift(fine_problem, coarse, **solve_kw)
 
     def rel(a, b):
@@ -955,6 +996,84 @@ def mesh_convergence(problem: PostureShiftProblem, coarse: PostureShiftSolution 
             "converged": [coarse.converged, fine.converged],
             "passed": bool(coarse.converged and fine.converged and d_obj < threshold and d_eff < threshold),
             "solve_time_s": [coarse.solve_time_s, fine.solve_time_s], "coarse": coarse, "fine": fine}
+
+
+def objective_by_interval(problem: PostureShiftProblem, solution: PostureShiftSolution) -> np.ndarray:
+    """The objective split over the mesh intervals: c_k, k = 0..N-1, with sum c_k = the objective.
+
+    c_k = h_k/2 (j_k + j_k+1) / T + w_force_rate |F_k+1 - F_k|^2 / (h_k T), j = the per-node integrand
+    (smoothed effort, excitations^2, activations^2, |dv/dt|^2 with their weights): the transcription's
+    own quadrature, evaluated on the solution's nodes."""
+    ph = node_physics(problem)
+    if solution.t.size != problem.n_intervals + 1 or not np.allclose(solution.t, problem.times, atol=1e-9):
+        raise TrajOptError("the solution's nodes are not the problem's mesh")
+    X = np.vstack([solution.z.T, solution.v.T, solution.activations.T])
+    U = np.vstack([solution.excitations.T, (solution.shoulder_forces.reshape(-1, 6) / FORCE_SCALE).T])
+    W = np.vstack([solution.vdot.T, (solution.sole_wrenches.reshape(-1, 12) / ph.weight).T])
+    _, _, _, effort, e2, a2, acc2 = (np.array(r).ravel() if i >= 3 else r
+                                     for i, r in enumerate(ph.node.map(X.shape[1])(X, U, W)))
+    w = problem.weights
+    j = w.effort * effort + w.excitation * e2 + w.activation * a2 + w.acceleration * acc2
+    h = problem.interval_lengths
+    dF = np.diff(solution.shoulder_forces.reshape(-1, 6), axis=0)
+    return (0.5 * h * (j[:-1] + j[1:]) + w.force_rate * np.sum(dF ** 2, axis=1) / h) / problem.horizon
+
+
+def refine_mesh(problem: PostureShiftProblem, initial_guess=None, *, threshold: float = 0.01, max_rounds: int = 4,
+                share: float = 0.8, max_intervals: int = 400, coarse: PostureShiftSolution | None = None,
+                **solve_kw) -> dict:
+    """Adaptive h-refinement until the mesh check passes (halve every interval: the optimum changes < ``threshold``).
+
+    Each round solves the problem on its mesh and on the halved mesh (from the first solution);
+    passed when both converged and the objective and the mean effort each changed by less than
+    ``threshold`` (relative).  Otherwise the intervals where the halving moved the objective most --
+    |c_k(mesh) - (c_2k + c_2k+1)(halved)| (:func:`objective_by_interval`), the fewest that carry
+    ``share`` of the total -- are cut in half, and the next round starts from the halved mesh's
+    optimum.  Stops after ``max_rounds`` refinements, at ``max_intervals``, or when a solve fails
+    (``passed`` False, and every round is in ``rounds``).  ``coarse``: an optimum already solved on
+    the problem's own mesh (round 0 then skips that solve)."""
+    if not (0 < share <= 1):
+        raise TrajOptError(f"share must be in (0, 1], got {share!r}")
+    if not (isinstance(max_rounds, int) and max_rounds >= 0):
+        raise TrajOptError(f"max_rounds must be an integer >= 0, got {max_rounds!r}")
+
+    def rel(a, b):
+        return abs(a - b) / max(abs(b), 1e-12)
+
+    rounds, reason = [], "max_rounds"
+    coarse = coarse if coarse is not None else solve_posture_shift(problem, initial_guess, **solve_kw)
+    while True:
+        fine_problem = problem.halved()
+        fine = solve_posture_shift(fine_problem, coarse, **solve_kw)
+        d_obj, d_eff = rel(coarse.objective, fine.objective), rel(coarse.mean_effort_N, fine.mean_effort_N)
+        ok = coarse.converged and fine.converged
+        rnd = {"n_intervals": [int(problem.n_intervals), int(fine_problem.n_intervals)],
+               "smallest_interval_s": float(problem.interval_lengths.min()),
+               "objective": [coarse.objective, fine.objective], "mean_effort_N": [coarse.mean_effort_N, fine.mean_effort_N],
+               "relative_change_objective": d_obj, "relative_change_effort": d_eff,
+               "converged": [coarse.converged, fine.converged], "status": [coarse.status, fine.status],
+               "solve_time_s": [coarse.solve_time_s, fine.solve_time_s],
+               "passed": bool(ok and d_obj < threshold and d_eff < threshold)}
+        rounds.append(rnd)
+        if rnd["passed"]:
+            reason = "passed"
+            break
+        if not ok:
+            reason = "a solve did not converge"
+            break
+        if len(rounds) > max_rounds:
+            break
+        d = np.abs(objective_by_interval(problem, coarse) - objective_by_interval(fine_problem, fine).reshape(-1, 2).sum(1))
+        order = np.argsort(d)[::-1]
+        n_cut = int(np.searchsorted(np.cumsum(d[order]), share * d.sum()) + 1)
+        if problem.n_intervals + n_cut > max_intervals:
+            reason = "max_intervals"
+            break
+        rnd["intervals_cut"] = sorted(int(k) for k in order[:n_cut])
+        problem = problem.split(order[:n_cut])
+        coarse = solve_posture_shift(problem, fine, **solve_kw)
+    return {"passed": rounds[-1]["passed"], "stopped": reason, "threshold": threshold, "rounds": rounds,
+            "problem": problem, "solution": coarse, "check": fine}
 
 
 # --- static holds ---------------------------------------------------------------------------------

@@ -183,13 +183,15 @@ def _posture_shift(subject_dir: Path) -> str:
     for t, row in d["effort_N"].items():
         lines.append(f"| {t} | " + " | ".join(f"{row[c]:.1f}" if row.get(c) is not None else "-"
                                               for c in d["conditions"]) + " |")
-    if "fraction_of_updates_active" in d:
-        act = max(d["fraction_of_updates_active"].values())
-        pk = max(d["peak_sensed_acceleration_mm_s2"].values())
-        db = min(d["deadband_mm_s2"].values())
-        lines += ["", f"The feedback acted in at most {100 * act:.0f} % of its updates: the 6-s shifts give CoM "
-                  f"accelerations up to {pk:.0f} mm/s^2, below the smallest deadband ({db:.0f} mm/s^2, 15 % of the "
-                  "map's maximum), so by design the acceleration controller leaves slow posture shifts to the arms."]
+    act, pk = d["fraction_of_updates_active"], d["peak_sensed_acceleration_mm_s2"]
+    db = min(d["deadband_mm_s2"].values())
+    lines += ["", f"Upper-limb gains: {d['upper_limb_gains_source']}.  With seed 000's deadband the feedback acted in "
+              f"at most {100 * max(act['ann_feedback'].values()):.0f} % of its updates: the 6-s shifts give CoM "
+              f"accelerations up to {max(pk['ann_feedback'].values()):.0f} mm/s^2, below the smallest deadband "
+              f"({db:.0f} mm/s^2, 15 % of the map's maximum), so by design the acceleration controller leaves slow "
+              "posture shifts to the arms.  Without the deadband (our variant) it acted in "
+              f"{100 * min(act['ann_feedback_no_deadband'].values()):.0f}-{100 * max(act['ann_feedback_no_deadband'].values()):.0f} "
+              "% of its updates."]
     return "\n".join(lines)
 
 

@@ -7,7 +7,7 @@ import pytest
 
 from posturemap import ann
 from posturemap.artifacts import canonical_checksum
-from posturemap.ann import (AnnFileError, TrainSettings, limit_blas_threads, load_ann, mapminmax_apply,
+from posturemap.ann import (AnnFileError, TrainSettings, load_ann, mapminmax_apply,
                             mapminmax_reverse, mapminmax_settings, save_ann, split_indices, train_ann)
 
 
@@ -164,13 +164,6 @@ def test_loader_refuses_bad_files(trained, tmp_path):
         load_ann(path, expected_model_hash="zzz")
     with pytest.raises(AnnFileError):
         load_ann(tmp_path / "missing.json")
-
-
-def test_blas_thread_limit_restores():
-    with limit_blas_threads(1) as lim:
-        saved = list(lim._saved)
-    for setter, n in saved:
-        assert n >= 1
 
 
 def test_bad_training_data_refused():

@@ -17,19 +17,29 @@ def test_reproduce_quick_writes_figures_and_maps(tmp_path, capsys):
                  "gain_table.md", "fig6_com_paths.png", "fig9_effort.png", "fig10_percent_difference.png",
                  "posture_shifts.md", "posture_shift.html", "table1_induced.md", "fig5_accel_map.png",
                  "table2_regression.md", "fig7_tuning.png", "fig8_evaluation.png",
+                 "trajopt_lower_bound.png", "trajopt_lower_bound.csv", "trajopt_lower_bound.md",
                  "postures.html", "REPORT.md", "manifest.json", "posturemap.log"):
         assert (tmp_path / name).stat().st_size > 0, name
     sub = tmp_path / "audu2014"
     for name in ("postures.json", "joint_angle_map.json", "joint_angle_map.csv", "joint_angle_fit.csv",
                  "map_check.json", "map_degree_comparison.csv", "model/audu2014.urdf", "statics.json",
                  "activation_map.json", "export/posture_follower.json", "export/pm_follower.c",
-                 "export/pm_follower_safety.c", "gains.json", "protocol_summary.json"):
+                 "export/pm_follower_safety.c", "gains.json", "protocol_summary.json", "seed000_posture_shift.json",
+                 "seed000_posture_shift_ann.json", "lower_bound.json", "dynamic_activation_map.json"):
         assert (sub / name).exists(), name
+    bound = json.loads((sub / "lower_bound.json").read_text())
+    assert list(bound["targets"]) == ["forward"] and bound["settings"]["intervals"] == 20
+    fw = bound["targets"]["forward"]
+    assert fw["up"]["n_intervals"] == 20 and fw["mesh"]["up"]["rounds"][0]["n_intervals"] == [20, 40]
+    for condition in ("ul_alone", "baseline", "posture_follower", "ann_feedback", "dynamic_map"):
+        assert bound["controller_efforts_N"][condition]["forward"] > 0, condition
+    assert 0 < fw["bound"]["mean_effort_N"] < bound["controller_efforts_N"]["ul_alone"]["forward"]
     assert out["grid_summary"]["n_feasible"] > 0
     # a rerun with nothing changed reuses the grid
     assert main(["-q", "reproduce", "--quick", "--results", str(tmp_path), "--no-html"]) == 0
     again = json.loads(capsys.readouterr().out)
     assert again["grid_summary"] == out["grid_summary"]
+    assert json.loads((sub / "lower_bound.json").read_text())["key"] == bound["key"]     # the stage was reused
     report = (tmp_path / "REPORT.md").read_text()
     assert "| neutral CoM, AP from the heels' midpoint | 5.2 cm |" in report and "![" in report
     assert "Nataraj et al. 2012" in report and (tmp_path / "nataraj2012" / "seed000" / "ann.json").exists()

@@ -42,6 +42,7 @@ def test_bad_configuration_names_the_key(tmp_path, text, words):
 
 def test_defaults_cover_every_section():
     d = defaults()
-    assert set(d) == {"study", "grid", "maps", "statics", "gains", "seed000"}
+    assert set(d) == {"study", "grid", "maps", "statics", "gains", "seed000", "trajopt"}
+    assert d["trajopt"]["mesh_threshold"] == 0.01 and d["trajopt"]["run"] is True
     with pytest.raises(ConfigError, match="no shipped study"):
         load_config("nobody")

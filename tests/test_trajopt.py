@@ -58,11 +58,13 @@ def test_tiny_problem_converges_with_constraints_satisfied(tiny, tiny_solution):
     assert s["status"] == sol.status and s["iterations"] > 0
 
 
-def test_exact_derivatives_match_casadi(tiny):
-    nlp = to._nlp_for(tiny, "exact", to.IPOPT_DEFAULTS)
+@pytest.mark.parametrize("mesh", ["uniform", "split"])
+def test_exact_derivatives_match_casadi(tiny, mesh):
+    problem = tiny if mesh == "uniform" else tiny.split([3])
+    nlp = to._nlp_for(problem, "exact", to.IPOPT_DEFAULTS)
     rng = np.random.default_rng(3)
     x = rng.normal(scale=0.1, size=nlp.nx_total)
-    p = nlp.parameters(tiny)
+    p = nlp.parameters(problem)
     xs, ps = ca.MX.sym("x", nlp.nx_total), ca.MX.sym("p", nlp.n_params)
     lf, lg = ca.MX.sym("lf"), ca.MX.sym("lg", nlp.n_constraints)
     J_auto = ca.Function("J", [xs, ps], [ca.jacobian(nlp.g_fun(xs, ps), xs)])(x, p)
@@ -82,6 +84,47 @@ def test_mesh_check_on_tiny_problem(tiny, tiny_solution):
     assert np.isfinite(r["relative_change_objective"]) and np.isfinite(r["relative_change_effort"])
     assert r["passed"] == (r["relative_change_objective"] < 0.01 and r["relative_change_effort"] < 0.01)
     assert r["fine"].t.size == 9
+
+
+def test_non_uniform_mesh(tiny, tiny_solution):
+    split = tiny.split([2, 3])
+    assert split.n_intervals == 6 and split.mesh == pytest.approx((0.25, 0.25, 0.125, 0.125, 0.125, 0.125))
+    np.testing.assert_allclose(split.times, [0, 0.2, 0.4, 0.5, 0.6, 0.7, 0.8], atol=1e-12)
+    assert tiny.halved().mesh is None and tiny.halved().n_intervals == 8     # uniform stays uniform
+    sol = to.solve_posture_shift(split, tiny_solution)
+    assert sol.converged, sol.status
+    np.testing.assert_allclose(sol.t, split.times)
+    # the trapezoidal velocity defects use each interval's own length
+    h = np.diff(sol.t)[:, None]
+    np.testing.assert_allclose(sol.v[1:] - sol.v[:-1], 0.5 * h * (sol.vdot[1:] + sol.vdot[:-1]), atol=1e-7)
+    e = np.linalg.norm(sol.shoulder_forces, axis=-1).sum(axis=-1)
+    assert sol.mean_effort_N == pytest.approx(np.trapezoid(e, sol.t) / split.horizon, rel=1e-12)
+    assert sol.problem["mesh"] == pytest.approx(list(split.mesh))
+    for bad, msg in (((0.5, 0.5), "intervals"), ((0.5, 0.6, -0.1, 0.0), "> 0"), ("abc", "fractions")):
+        with pytest.raises(to.TrajOptError, match=msg):
+            tiny.with_(mesh=bad)
+    with pytest.raises(to.TrajOptError, match="indices"):
+        tiny.split([4])
+
+
+def test_objective_by_interval_sums_to_the_objective(tiny, tiny_solution):
+    c = to.objective_by_interval(tiny, tiny_solution)
+    assert c.shape == (4,) and np.all(c >= 0)
+    assert c.sum() == pytest.approx(tiny_solution.objective, rel=1e-8)
+    with pytest.raises(to.TrajOptError, match="mesh"):
+        to.objective_by_interval(tiny.halved(), tiny_solution)
+
+
+def test_refine_mesh_cuts_where_the_check_moved(tiny, tiny_solution):
+    r = to.refine_mesh(tiny, coarse=tiny_solution, threshold=1e-9, max_rounds=1)
+    assert not r["passed"] and r["stopped"] == "max_rounds"      # an unreachable threshold: two rounds, then stop
+    first, second = r["rounds"]
+    assert first["n_intervals"] == [4, 8] and 1 <= len(first["intervals_cut"]) <= 4
+    assert second["n_intervals"][0] == 4 + len(first["intervals_cut"])
+    assert r["problem"].n_intervals == second["n_intervals"][0] and r["solution"].converged
+    assert r["solution"].t.size == r["problem"].n_intervals + 1
+    easy = to.refine_mesh(tiny, coarse=tiny_solution, threshold=100.0, max_rounds=3)   # any change passes
+    assert easy["passed"] and easy["stopped"] == "passed" and len(easy["rounds"]) == 1
 
 
 def test_replay_in_the_simulator_dynamics(tiny, tiny_solution):

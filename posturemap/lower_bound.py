@@ -1,0 +1,401 @@
+"""The least upper-limb effort of seed 002's five posture shifts, and how close each controller comes.
+
+A pipeline stage on the seed-002 subject's folder.  For each shift of the protocol (5 s
+stabilisation, 6-s ramp, 8-s dwell, 6-s ramp back, 5 s) the optimum is composed of static holds
+and two optimal ramps (:mod:`posturemap.trajopt`): hold the end posture at the neutral CoM, ramp
+(direct collocation: excitations and shoulder forces free, CoM within 5 mm of the commanded ramp),
+hold the posture at the target, ramp back, hold.  Its mean effort over 0.25-30 s (the simulator's
+measure) is set beside the controllers' -- upper limbs alone, baseline, posture follower (the
+protocol stage), ANN acceleration feedback (seed 000's controller in the same protocol, same
+upper-limb gains) and the dynamic activation map fitted here -- as "percent of the possible
+reduction achieved" = 100 (E_UL alone - E) / (E_UL alone - E_optimal).
+
+Every ramp is refined adaptively until halving every interval changes its optimum by less than
+``mesh_threshold`` (:func:`posturemap.trajopt.refine_mesh`), or the refinement budget ends -- the
+result says which.  The shifts are solved in parallel on the same local/Dask executor as the grid;
+each ramp's solution is kept under ``<subject>/trajopt/<endpoints>/`` and reused when its problem has
+not changed, so an interrupted run resumes.
+
+Reads ``postures.json``, ``protocol_summary.json``, ``simulations/posture_follower_*.npz`` (initial
+guesses) and, when present, ``seed000_posture_shift.json``; writes ``lower_bound[_<endpoints>].json``
+and ``dynamic_activation_map[_<endpoints>].json``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import trajopt as to
+from .artifacts import atomic_write_json, input_hash, read_json, to_json
+from .protocol import TARGETS
+
+SCHEMA = "posturemap.lower_bound"
+SCHEMA_VERSION = 1
+ENDPOINTS = ("least-effort", "posture-optimisation")
+
+
+@dataclasses.dataclass(frozen=True)
+class LowerBoundSettings:
+    """What the stage solves.  ``intervals``: the first mesh of every ramp; ``refine_rounds``: adaptive
+    refinements allowed per ramp (0: only the mesh check); ``endpoints``: the postures the ramps start and
+    end at -- ``"least-effort"`` (the posture held with the least effort at each CoM: the protocol's optimum)
+    or ``"posture-optimisation"`` (seed 002's posture optimum: the postures the UL command steers to)."""
+
+    intervals: int = 40
+    endpoints: str = "least-effort"
+    targets: tuple = TARGETS
+    mesh_check: bool = True
+    refine_rounds: int = 3
+    mesh_threshold: float = 0.01
+    max_intervals: int = 200
+    replay: bool = True
+    dynamic_map: bool = True
+
+    def __post_init__(self):
+        if not (isinstance(self.intervals, int) and 4 <= self.intervals <= 400):
+            raise ValueError(f"intervals must be an integer in 4..400, got {self.intervals!r}")
+        if self.endpoints not in ENDPOINTS:
+            raise ValueError(f"endpoints must be one of {', '.join(ENDPOINTS)}, got {self.endpoints!r}")
+        targets = tuple(self.targets)
+        bad = [t for t in targets if t not in TARGETS]
+        if not targets or bad:
+            raise ValueError(f"targets must be a non-empty subset of {', '.join(TARGETS)}, got {list(targets)}")
+        object.__setattr__(self, "targets", targets)
+        if not (isinstance(self.refine_rounds, int) and 0 <= self.refine_rounds <= 10):
+            raise ValueError(f"refine_rounds must be an integer in 0..10, got {self.refine_rounds!r}")
+        if not (0 < self.mesh_threshold < 1):
+            raise ValueError(f"mesh_threshold must be a fraction in (0, 1), got {self.mesh_threshold!r}")
+        if self.max_intervals < self.intervals:
+            raise ValueError(f"max_intervals ({self.max_intervals}) must be >= intervals ({self.intervals})")
+
+    @property
+    def suffix(self) -> str:
+        return "" if self.endpoints == "least-effort" else f"_{self.endpoints}"
+
+    @classmethod
+    def from_config(cls, section: dict) -> "LowerBoundSettings":
+        """From a study file's ``[trajopt]`` table (:mod:`posturemap.config`)."""
+        targets = TARGETS if section["targets"] == "all" else tuple(t.strip() for t in section["targets"].split(","))
+        return cls(intervals=section["intervals"], endpoints=section["endpoints"], targets=targets,
+                   mesh_check=section["mesh_check"], refine_rounds=section["refine_rounds"],
+                   mesh_threshold=section["mesh_threshold"], max_intervals=section["max_intervals"],
+                   replay=section["replay"], dynamic_map=section["dynamic_map"])
+
+
+# --- one shift (a worker task) ------------------------------------------------------------------------
+
+class _Shifts:
+    """Model, muscles, protocol timing and end postures of one subject folder (built once per process)."""
+
+    _cache: dict = {}
+
+    def __init__(self, subject_dir: Path, endpoints: str):
+        from .activation import seed002_muscles
+        from .grid import load_grid
+        from .model import human_model
+        self.subject_dir = subject_dir
+        grid = load_grid(subject_dir / "postures.json")
+        self.model = human_model(subject_dir.name)
+        self.muscles = seed002_muscles(self.model)
+        self.neutral_z = np.asarray(grid["neutral"]["z"], dtype=float)
+        self.summary = read_json(subject_dir / "protocol_summary.json")
+        s = self.summary
+        self.timing = to.ProtocolTiming(**{k: s["timing"][k] for k in ("stabilise", "ramp", "dwell", "ramp_back",
+                                                                       "stabilise_end")},
+                                        window=tuple(s["config"]["effort_window"]))
+        self.offsets = {t: np.asarray(s["targets"][t], dtype=float) for t in TARGETS}
+        self.template = to.PostureShiftProblem(self.model, self.muscles, self.neutral_z, self.neutral_z, self.neutral_z,
+                                               duration=self.timing.ramp)
+        self.endpoints = endpoints
+        self.c0 = self.model.com(self.neutral_z)[:2]
+        self.z0 = to.shift_endpoint(self.template, self.c0, self.neutral_z, endpoints)
+        self.hold0 = to.solve_static_hold(self.template, self.z0, effort_smoothing=1e-2)
+        self._ends: dict = {}
+
+    @classmethod
+    def get(cls, subject_dir, endpoints: str) -> "_Shifts":
+        key = (str(Path(subject_dir).resolve()), endpoints)
+        if key not in cls._cache:
+            cls._cache.clear()
+            cls._cache[key] = cls(Path(subject_dir), endpoints)
+        return cls._cache[key]
+
+    def end(self, target: str):
+        if target not in self._ends:
+            z1 = to.shift_endpoint(self.template, self.c0 + self.offsets[target], self.neutral_z, self.endpoints)
+            self._ends[target] = (z1, to.solve_static_hold(self.template, z1, effort_smoothing=1e-2))
+        return self._ends[target]
+
+    def ramps(self, target: str, intervals: int):
+        """(up, back) problems of a target's shift on a uniform mesh of ``intervals``."""
+        z1, _ = self.end(target)
+        base = self.template.with_(n_intervals=intervals)
+        return (base.with_(z_start=self.z0, z_end=z1, label=f"{target} up"),
+                base.with_(z_start=z1, z_end=self.z0, duration=self.timing.ramp_back, label=f"{target} back"))
+
+    def guess(self, problem, ramp_start: float):
+        """The posture follower's run of the same shift, sampled on the problem's nodes, else quasi-static holds."""
+        from .simulation import SimulationResult
+        path = self.subject_dir / "simulations" / f"posture_follower_{problem.label.split()[0]}.npz"
+        if path.exists():
+            try:
+                return to.guess_from_simulation(problem, SimulationResult.load(path), ramp_start)
+            except (to.TrajOptError, ValueError, KeyError):
+                pass
+        return to.quasi_static_guess(problem)
+
+
+def _same_problem(stored: dict, problem) -> bool:
+    a = dict(stored)
+    a.pop("initial_guess", None)
+    return a == json.loads(to_json(problem.to_dict()))
+
+
+def _solve_cached(problem, path: Path, guess_fn, log: list) -> to.PostureShiftSolution:
+    """Solve, or reuse the stored solution of the same problem; a failed solve from a simulation guess is
+    retried from the quasi-static guess.  Every solve goes into ``log``."""
+    if path.exists():
+        try:
+            old = to.PostureShiftSolution.load(path)
+            if _same_problem(old.problem, problem):
+                log.append(f"{path.name}: reused ({old.status})")
+                return old
+        except (ValueError, KeyError, TypeError):
+            pass
+    guess = guess_fn()
+    source = guess["source"] if isinstance(guess, dict) else "solution"
+    sol = to.solve_posture_shift(problem, guess)
+    if not sol.converged and not source.startswith("quasi-static"):
+        log.append(f"{path.name}: {sol.status} from the {source} guess; retried from the quasi-static guess")
+        sol = to.solve_posture_shift(problem, to.quasi_static_guess(problem))
+        source = "quasi-static holds"
+    log.append(f"{path.name}: {sol.status}, {sol.iterations} iterations, {sol.solve_time_s:.1f} s (guess: {source})")
+    sol.problem = dict(sol.problem, initial_guess=source)
+    sol.save(path)
+    return sol
+
+
+def _refined(problem, first: to.PostureShiftSolution, path: Path, settings: LowerBoundSettings, log: list) -> dict:
+    """The ramp on an adaptively refined mesh (cached as ``<ramp>_refined.json``): record + solution."""
+    want = {"problem": json.loads(to_json(problem.to_dict())), "threshold": settings.mesh_threshold,
+            "max_rounds": settings.refine_rounds, "max_intervals": settings.max_intervals, "version": 1}
+    if path.exists():
+        try:
+            old = read_json(path)
+            if old.get("request") == want:
+                log.append(f"{path.name}: reused ({old['stopped']})")
+                return {**old, "solution": to.PostureShiftSolution.load(path.with_suffix(".solution.json"))}
+        except (ValueError, KeyError, TypeError, OSError):
+            pass
+    r = to.refine_mesh(problem, coarse=first, threshold=settings.mesh_threshold, max_rounds=settings.refine_rounds,
+                       max_intervals=settings.max_intervals)
+    sol = r["solution"]
+    sol.problem = dict(sol.problem, initial_guess="the previous round's halved mesh")
+    sol.save(path.with_suffix(".solution.json"))
+    rec = {"request": want, "passed": r["passed"], "stopped": r["stopped"], "rounds": r["rounds"],
+           "n_intervals": int(r["problem"].n_intervals), "mesh": r["problem"].mesh,
+           "check": r["check"].summary()}
+    atomic_write_json(path, rec)
+    last = r["rounds"][-1]
+    log.append(f"{path.name}: {r['stopped']} after {len(r['rounds'])} round(s); {last['n_intervals'][0]} intervals, "
+               f"halving changes the objective {100 * last['relative_change_objective']:.2f} %")
+    return {**rec, "solution": sol}
+
+
+def solve_shift(subject_dir: str, settings: LowerBoundSettings, target: str) -> dict:
+    """Worker entry point: both ramps of one target's shift (first mesh, mesh check/refinement), the holds and
+    the protocol's lower bound.  Solutions are written under ``<subject>/trajopt/<endpoints>/``."""
+    t0 = time.perf_counter()
+    sh = _Shifts.get(subject_dir, settings.endpoints)
+    out = Path(subject_dir) / "trajopt" / settings.endpoints
+    out.mkdir(parents=True, exist_ok=True)
+    N, tm, log = settings.intervals, sh.timing, []
+    up, down = sh.ramps(target, N)
+    z1, hold1 = sh.end(target)
+    rec = {"target": target, "offset_m": sh.offsets[target].tolist(),
+           "hold_start": {k: sh.hold0[k] for k in ("status", "converged", "mean_effort_N", "z")},
+           "hold_target": {k: hold1[k] for k in ("status", "converged", "mean_effort_N", "z")}, "log": log}
+    first = {"up": _solve_cached(up, out / f"{target}_up_N{N}.json", lambda: sh.guess(up, tm.stabilise), log),
+             "back": _solve_cached(down, out / f"{target}_back_N{N}.json",
+                                   lambda: sh.guess(down, tm.stabilise + tm.ramp + tm.dwell), log)}
+    final, mesh = dict(first), {}
+    files = {"up": str(out / f"{target}_up_N{N}.json"), "back": str(out / f"{target}_back_N{N}.json")}
+    for name, problem in (("up", up), ("back", down)):
+        if not settings.mesh_check:
+            continue
+        if settings.refine_rounds > 0 and first[name].converged:
+            r = _refined(problem, first[name], out / f"{target}_{name}_N{N}_refined.json", settings, log)
+            final[name] = r.pop("solution")
+            files[name] = str(out / f"{target}_{name}_N{N}_refined.solution.json")
+            mesh[name] = {k: r[k] for k in ("passed", "stopped", "rounds", "n_intervals")}
+        else:
+            fine = _solve_cached(problem.halved(), out / f"{target}_{name}_N{2 * N}.json",
+                                 lambda p=problem, s=first[name]: to.guess_from_solution(p.halved(), s), log)
+            d_obj = abs(first[name].objective - fine.objective) / max(abs(fine.objective), 1e-12)
+            d_eff = abs(first[name].mean_effort_N - fine.mean_effort_N) / max(abs(fine.mean_effort_N), 1e-12)
+            ok = first[name].converged and fine.converged
+            mesh[name] = {"passed": bool(ok and max(d_obj, d_eff) < settings.mesh_threshold),
+                          "stopped": "mesh check only" if ok else "a solve did not converge", "n_intervals": N,
+                          "rounds": [{"n_intervals": [N, 2 * N], "objective": [first[name].objective, fine.objective],
+                                      "mean_effort_N": [first[name].mean_effort_N, fine.mean_effort_N],
+                                      "relative_change_objective": d_obj, "relative_change_effort": d_eff,
+                                      "converged": [first[name].converged, fine.converged]}]}
+    rec["bound_first_mesh"] = to.protocol_lower_bound(first["up"], first["back"], sh.hold0, hold1, tm)
+    rec["bound"] = to.protocol_lower_bound(final["up"], final["back"], sh.hold0, hold1, tm)
+    rec["mesh"] = mesh
+    rec["up"], rec["back"] = final["up"].summary(), final["back"].summary()
+    rec["up"]["n_intervals"], rec["back"]["n_intervals"] = final["up"].t.size - 1, final["back"].t.size - 1
+    rec["files"] = files
+    rec["wall_time_s"] = time.perf_counter() - t0
+    return rec
+
+
+# --- the stage --------------------------------------------------------------------------------------
+
+def _ann_efforts(subject_dir: Path, summary: dict, notes: list) -> tuple[dict, dict]:
+    """ANN feedback efforts (and tracking) in the protocol, when run with the protocol's upper-limb gains."""
+    path = subject_dir / "seed000_posture_shift.json"
+    if not path.exists():
+        notes.append(f"ANN feedback: {path.name} is missing (run the seed-000 stages with the seed-002 subject); "
+                     "its column is empty")
+        return {}, {}
+    d = read_json(path)
+    if d.get("protocol_key") != summary.get("key"):
+        notes.append(f"ANN feedback: {path.name} was run with other upper-limb gains or maps than protocol_summary.json "
+                     "(its protocol key differs); its efforts are not comparable and are left out")
+        return {}, {}
+    efforts = {c: {t: row.get(c) for t, row in d["effort_N"].items() if row.get(c) is not None}
+               for c in ("ann_feedback", "ann_feedback_no_deadband")}
+    return efforts, {c: d.get("tracking_rms_m", {}).get(c, {}) for c in efforts}
+
+
+def stage_key(subject_dir: Path, settings: LowerBoundSettings) -> str:
+    subject_dir = Path(subject_dir)
+    ann = subject_dir / "seed000_posture_shift.json"
+    return input_hash(SCHEMA, SCHEMA_VERSION, dataclasses.asdict(settings), to.SCHEMA_VERSION,
+                      (subject_dir / "postures.json").read_text(), read_json(subject_dir / "protocol_summary.json")["key"],
+                      read_json(ann).get("key") if ann.exists() else None)
+
+
+def run_lower_bound_stage(subject_dir, settings: LowerBoundSettings = LowerBoundSettings(), *, scheduler=None,
+                          workers=None) -> dict:
+    """Solve every shift (in parallel), fit and run the dynamic activation map, replay the forward up-ramp in the
+    simulator, and write ``lower_bound[_<endpoints>].json`` (cached by its inputs)."""
+    from .grid import make_executor
+    subject_dir = Path(subject_dir)
+    for name in ("postures.json", "protocol_summary.json"):
+        if not (subject_dir / name).exists():
+            raise FileNotFoundError(f"{subject_dir / name} is missing: run the posture and posture-shift stages first")
+    key = stage_key(subject_dir, settings)
+    path = subject_dir / f"lower_bound{settings.suffix}.json"
+    if path.exists():
+        old = read_json(path)
+        if old.get("key") == key:
+            return old
+    t0 = time.perf_counter()
+    with make_executor(scheduler, workers, label="trajectory optimisation") as ex:
+        futures = {t: ex.submit(solve_shift, str(subject_dir), settings, t) for t in settings.targets}
+        per_target = {t: f.result() for t, f in futures.items()}
+    sh = _Shifts.get(subject_dir, settings.endpoints)
+    summary, notes = sh.summary, []
+    efforts = {c: dict(v) for c, v in summary["efforts_N"].items()}
+    tracking = {c: dict(v) for c, v in summary.get("tracking_rms_m", {}).items()}
+    ann, ann_tracking = _ann_efforts(subject_dir, summary, notes)
+    efforts.update(ann)
+    tracking.update(ann_tracking)
+    solutions = {t: {n: to.PostureShiftSolution.load(rec["files"][n]) for n in ("up", "back")}
+                 for t, rec in per_target.items()}
+
+    replay = None
+    if settings.replay and "forward" in solutions:
+        from .upper_limb import UpperLimbGains
+        sol = solutions["forward"]["up"]
+        prob = _problem_of(sh, sol)
+        r = to.replay_open_loop(prob, sol, compile=None, feedback_gains=UpperLimbGains.from_dict(summary["gains"]))
+        replay = {k: r[k] for k in ("dt_s", "integrator", "dynamics", "local_max_joint_gap_rad", "local_max_com_gap_m",
+                                    "local_rms_com_gap_m", "local_max_activation_gap", "local_com_gap_m")}
+        replay["open_loop"] = {k: r["open_loop"][k] for k in ("time_to_divergence_s", "com_gap_m")}
+        replay["stabilised"] = {k: r["stabilised"][k] for k in ("max_com_gap_m", "final_com_gap_m", "mean_extra_effort_N",
+                                                                "com_gap_m")}
+        replay["optimal_mean_effort_N"] = sol.mean_effort_N
+        replay["n_intervals"] = int(sol.t.size - 1)
+
+    dmap_rec = None
+    if settings.dynamic_map:
+        dmap_rec = _dynamic_map(sh, subject_dir, settings, solutions, per_target, efforts, tracking, notes)
+
+    for t, rec in per_target.items():
+        for name, m in rec["mesh"].items():
+            if not m["passed"]:
+                last = m["rounds"][-1]
+                notes.append(f"{t} {name}-ramp: mesh check not passed ({m['stopped']}; halving the last mesh of "
+                             f"{last['n_intervals'][0]} intervals changes the objective "
+                             f"{100 * last['relative_change_objective']:.1f} %, the mean effort "
+                             f"{100 * last['relative_change_effort']:.1f} %)")
+        for name in ("up", "back"):
+            if not rec[name]["converged"]:
+                notes.append(f"{t} {name}-ramp: NOT CONVERGED ({rec[name]['status']})")
+    report = {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "key": key, "settings": dataclasses.asdict(settings),
+              "timing": dataclasses.asdict(sh.timing), "weights": dataclasses.asdict(sh.template.weights),
+              "com_tolerance_m": sh.template.com_tolerance, "targets": per_target, "controller_efforts_N": efforts,
+              "tracking_rms_m": tracking, "replay_forward_up": replay, "dynamic_activation_map": dmap_rec,
+              "percent_of_possible": percent_of_possible(efforts, {t: r["bound"]["mean_effort_N"]
+                                                                   for t, r in per_target.items()}),
+              "notes": notes, "wall_time_s": time.perf_counter() - t0}
+    atomic_write_json(path, report)
+    return report
+
+
+def _problem_of(sh: _Shifts, sol: to.PostureShiftSolution) -> to.PostureShiftProblem:
+    p = sol.problem
+    return sh.template.with_(z_start=np.asarray(p["z_start"]), z_end=np.asarray(p["z_end"]), duration=p["duration_s"],
+                             n_intervals=p["n_intervals"], mesh=None if p.get("mesh") is None else tuple(p["mesh"]),
+                             label=p["label"])
+
+
+def _dynamic_map(sh, subject_dir, settings, solutions, per_target, efforts, tracking, notes) -> dict:
+    """Fit the optimal activations to CoM position and velocity and run the map as a controller in the protocol."""
+    from .protocol import ProtocolContext, spec_from_artifacts, tracking_error
+    from .upper_limb import UpperLimbGains
+    samples = []
+    for t, sols in solutions.items():
+        for sol in sols.values():
+            samples.append((sol.com, to.com_velocities(_problem_of(sh, sol), sol), sol.activations))
+        z1 = np.asarray(per_target[t]["hold_target"]["z"])
+        _, hold1 = sh.end(t)
+        samples.append((np.array([sh.model.com(sh.z0), sh.model.com(z1)]), np.zeros((2, 3)),
+                        np.array([sh.hold0["activations"], hold1["activations"]])))
+    dmap = to.fit_dynamic_activation_map(samples, sh.muscles.names, degree=3)
+    dmap_path = subject_dir / f"dynamic_activation_map{settings.suffix}.json"
+    atomic_write_json(dmap_path, dmap.to_dict())
+    rec = {"fit": dmap.fit, "domain": dmap.domain, "file": str(dmap_path), "tracking_rms_m": {}}
+    ctx = ProtocolContext.get(spec_from_artifacts(subject_dir))
+    sim = ctx.simulator(UpperLimbGains.from_dict(sh.summary["gains"]))
+    efforts["dynamic_map"], tracking["dynamic_map"] = {}, {}
+    out = subject_dir / "trajopt" / settings.endpoints
+    for t in settings.targets:
+        res = sim.run(to.DynamicActivationFollower(dmap), ctx.command(t), label=f"dynamic_map/{t}")
+        if res.metrics["failed"]:
+            notes.append(f"dynamic activation map, {t}: the simulation failed ({res.metrics['failure']})")
+            continue
+        efforts["dynamic_map"][t] = res.metrics["mean_effort_N"]
+        tracking["dynamic_map"][t] = rec["tracking_rms_m"][t] = tracking_error(res, sh.timing.window)["rms_m"]
+        res.save(out / f"dynamic_map_{t}.npz")
+    return rec
+
+
+def percent_of_possible(efforts: dict, optimal: dict) -> dict:
+    """{condition: {target: 100 (E_UL alone - E) / (E_UL alone - E_optimal)}}; None where undefined."""
+    out = {}
+    for c, row in efforts.items():
+        out[c] = {}
+        for t, e_opt in optimal.items():
+            e, e_ul = row.get(t), efforts.get("ul_alone", {}).get(t)
+            ok = e is not None and e_ul is not None and e_ul > e_opt
+            out[c][t] = 100.0 * (e_ul - e) / (e_ul - e_opt) if ok else None
+    return out
