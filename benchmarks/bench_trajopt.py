@@ -6,8 +6,13 @@ shift of seed 002's protocol (10 cm in 6 s, between the least-effort hold postur
 with the exact Hessian and with L-BFGS.  For comparison: Moco's 4-DOF, 9-muscle squat-to-stand
 took about 3 minutes (Dembia et al. 2020, PLoS Comput Biol 16:e1008493).
 
+With ``--mesh-check`` also the mesh check's solve (every interval halved) started from the first
+optimum twice: primal only (cold) and primal + dual with a small barrier parameter (the warm start
+``solve_posture_shift`` uses), and their time ratio.
+
     python benchmarks/bench_trajopt.py [--intervals 40] [--hessian exact limited-memory]
                                        [--endpoints least-effort|posture-optimisation] [--guess simulation]
+                                       [--mesh-check]
 """
 
 import argparse
@@ -34,6 +39,7 @@ def main(argv=None):
                     help="initial guess: quasi-static holds, or the posture follower's simulation "
                          "(results/audu2014/simulations/posture_follower_forward.npz)")
     ap.add_argument("--max-iter", type=int, default=1000)
+    ap.add_argument("--mesh-check", action="store_true", help="also time the halved-mesh solve, cold and warm")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
     model = human_model("audu2014")
@@ -70,6 +76,18 @@ def main(argv=None):
                      "within_60_s": bool(wall <= 60.0)})
         print(json.dumps(rows[-1]))
     print("target: one 6-s ramp solved in <= 60 s (build + solve, wall clock)")
+    if a.mesh_check:
+        first = to.solve_posture_shift(problem, guess, ipopt_options={"max_iter": a.max_iter})
+        fine = problem.halved()
+        timed = {}
+        for label, warm in (("cold (primal only)", False), ("warm (primal + dual)", True)):
+            w = time.perf_counter()
+            sol = to.solve_posture_shift(fine, first, warm_start=warm, ipopt_options={"max_iter": a.max_iter})
+            timed[label] = time.perf_counter() - w
+            rows.append({"mesh_check": label, "intervals": fine.n_intervals, "iterations": sol.iterations,
+                         "wall_s": round(timed[label], 2), "status": sol.status, "objective": round(sol.objective, 5)})
+            print(json.dumps(rows[-1]))
+        print(f"mesh-check solve, cold / warm wall time: {timed['cold (primal only)'] / timed['warm (primal + dual)']:.2f}")
     return rows
 
 

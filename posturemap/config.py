@@ -62,11 +62,12 @@ SCHEMA = {
                       "postures the ramps start and end at: least-effort or posture-optimisation"),
         "targets": (str, None, None, "", "all", "shifts to solve: all, or a comma-separated list of targets"),
         "mesh_check": (bool, None, None, "", True, "halve every interval and compare (the 1 % criterion)"),
-        "refine_rounds": (int, 0, 10, "rounds", 3, "adaptive mesh refinements per ramp (0: mesh check only)"),
+        "refine_rounds": (int, 0, 10, "rounds", 0, "adaptive mesh refinements per ramp (0: mesh check only)"),
         "mesh_threshold": (float, 1e-4, 0.5, "fraction", 0.01, "largest change of the optimum when halving"),
         "max_intervals": (int, 4, 2000, "intervals", 200, "refinement stops at this many intervals"),
         "replay": (bool, None, None, "", True, "replay the forward up-ramp in the simulator's dynamics"),
         "dynamic_map": (bool, None, None, "", True, "fit and simulate the dynamic activation map"),
+        "mirror": (bool, None, None, "", True, "right-side shifts as verified mirror images of the left-side ones"),
     },
 }
 

@@ -37,6 +37,7 @@ from .protocol import TARGETS
 SCHEMA = "posturemap.lower_bound"
 SCHEMA_VERSION = 1
 ENDPOINTS = ("least-effort", "posture-optimisation")
+MIRRORS = {"right": "left", "right_diagonal": "left_diagonal"}     # target -> its mirror image
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,11 +51,12 @@ class LowerBoundSettings:
     endpoints: str = "least-effort"
     targets: tuple = TARGETS
     mesh_check: bool = True
-    refine_rounds: int = 3
+    refine_rounds: int = 0
     mesh_threshold: float = 0.01
     max_intervals: int = 200
     replay: bool = True
     dynamic_map: bool = True
+    mirror: bool = True          # right-side shifts as verified mirror images of the left-side ones
 
     def __post_init__(self):
         if not (isinstance(self.intervals, int) and 4 <= self.intervals <= 400):
@@ -84,7 +86,7 @@ class LowerBoundSettings:
         return cls(intervals=section["intervals"], endpoints=section["endpoints"], targets=targets,
                    mesh_check=section["mesh_check"], refine_rounds=section["refine_rounds"],
                    mesh_threshold=section["mesh_threshold"], max_intervals=section["max_intervals"],
-                   replay=section["replay"], dynamic_map=section["dynamic_map"])
+                   replay=section["replay"], dynamic_map=section["dynamic_map"], mirror=section["mirror"])
 
 
 # --- one shift (a worker task) ------------------------------------------------------------------------
@@ -180,82 +182,96 @@ def _solve_cached(problem, path: Path, guess_fn, log: list) -> to.PostureShiftSo
     return sol
 
 
-def _refined(problem, first: to.PostureShiftSolution, path: Path, settings: LowerBoundSettings, log: list) -> dict:
-    """The ramp on an adaptively refined mesh (cached as ``<ramp>_refined.json``): record + solution."""
-    want = {"problem": json.loads(to_json(problem.to_dict())), "threshold": settings.mesh_threshold,
-            "max_rounds": settings.refine_rounds, "max_intervals": settings.max_intervals, "version": 1}
-    if path.exists():
-        try:
-            old = read_json(path)
-            if old.get("request") == want:
-                log.append(f"{path.name}: reused ({old['stopped']})")
-                return {**old, "solution": to.PostureShiftSolution.load(path.with_suffix(".solution.json"))}
-        except (ValueError, KeyError, TypeError, OSError):
-            pass
-    r = to.refine_mesh(problem, coarse=first, threshold=settings.mesh_threshold, max_rounds=settings.refine_rounds,
-                       max_intervals=settings.max_intervals)
-    sol = r["solution"]
-    sol.problem = dict(sol.problem, initial_guess="the previous round's halved mesh")
-    sol.save(path.with_suffix(".solution.json"))
-    rec = {"request": want, "passed": r["passed"], "stopped": r["stopped"], "rounds": r["rounds"],
-           "n_intervals": int(r["problem"].n_intervals), "mesh": r["problem"].mesh,
-           "check": r["check"].summary()}
-    atomic_write_json(path, rec)
-    last = r["rounds"][-1]
-    log.append(f"{path.name}: {r['stopped']} after {len(r['rounds'])} round(s); {last['n_intervals'][0]} intervals, "
-               f"halving changes the objective {100 * last['relative_change_objective']:.2f} %")
-    return {**rec, "solution": sol}
+def _ramp_problem(sh: "_Shifts", target: str, name: str, intervals: int):
+    up, down = sh.ramps(target, intervals)
+    return up if name == "up" else down
 
 
-def solve_shift(subject_dir: str, settings: LowerBoundSettings, target: str) -> dict:
-    """Worker entry point: both ramps of one target's shift (first mesh, mesh check/refinement), the holds and
-    the protocol's lower bound.  Solutions are written under ``<subject>/trajopt/<endpoints>/``."""
+def _ramp_start(sh: "_Shifts", name: str) -> float:
+    tm = sh.timing
+    return tm.stabilise if name == "up" else tm.stabilise + tm.ramp + tm.dwell
+
+
+def solve_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, name: str) -> dict:
+    """Worker entry point: one ramp (``name`` "up" or "back") of a target's shift on the first mesh, from the
+    posture follower's run of the same shift (cached as ``<target>_<name>_N<intervals>.json``)."""
     t0 = time.perf_counter()
     sh = _Shifts.get(subject_dir, settings.endpoints)
     out = Path(subject_dir) / "trajopt" / settings.endpoints
     out.mkdir(parents=True, exist_ok=True)
-    N, tm, log = settings.intervals, sh.timing, []
-    up, down = sh.ramps(target, N)
-    z1, hold1 = sh.end(target)
-    rec = {"target": target, "offset_m": sh.offsets[target].tolist(),
-           "hold_start": {k: sh.hold0[k] for k in ("status", "converged", "mean_effort_N", "z")},
-           "hold_target": {k: hold1[k] for k in ("status", "converged", "mean_effort_N", "z")}, "log": log}
-    first = {"up": _solve_cached(up, out / f"{target}_up_N{N}.json", lambda: sh.guess(up, tm.stabilise), log),
-             "back": _solve_cached(down, out / f"{target}_back_N{N}.json",
-                                   lambda: sh.guess(down, tm.stabilise + tm.ramp + tm.dwell), log)}
-    final, mesh = dict(first), {}
-    files = {"up": str(out / f"{target}_up_N{N}.json"), "back": str(out / f"{target}_back_N{N}.json")}
-    for name, problem in (("up", up), ("back", down)):
-        if not settings.mesh_check:
-            continue
-        if settings.refine_rounds > 0 and first[name].converged:
-            r = _refined(problem, first[name], out / f"{target}_{name}_N{N}_refined.json", settings, log)
-            final[name] = r.pop("solution")
-            files[name] = str(out / f"{target}_{name}_N{N}_refined.solution.json")
-            mesh[name] = {k: r[k] for k in ("passed", "stopped", "rounds", "n_intervals")}
-        else:
-            fine = _solve_cached(problem.halved(), out / f"{target}_{name}_N{2 * N}.json",
-                                 lambda p=problem, s=first[name]: to.guess_from_solution(p.halved(), s), log)
-            d_obj = abs(first[name].objective - fine.objective) / max(abs(fine.objective), 1e-12)
-            d_eff = abs(first[name].mean_effort_N - fine.mean_effort_N) / max(abs(fine.mean_effort_N), 1e-12)
-            ok = first[name].converged and fine.converged
-            mesh[name] = {"passed": bool(ok and max(d_obj, d_eff) < settings.mesh_threshold),
-                          "stopped": "mesh check only" if ok else "a solve did not converge", "n_intervals": N,
-                          "rounds": [{"n_intervals": [N, 2 * N], "objective": [first[name].objective, fine.objective],
-                                      "mean_effort_N": [first[name].mean_effort_N, fine.mean_effort_N],
-                                      "relative_change_objective": d_obj, "relative_change_effort": d_eff,
-                                      "converged": [first[name].converged, fine.converged]}]}
-    rec["bound_first_mesh"] = to.protocol_lower_bound(first["up"], first["back"], sh.hold0, hold1, tm)
-    rec["bound"] = to.protocol_lower_bound(final["up"], final["back"], sh.hold0, hold1, tm)
-    rec["mesh"] = mesh
-    rec["up"], rec["back"] = final["up"].summary(), final["back"].summary()
-    rec["up"]["n_intervals"], rec["back"]["n_intervals"] = final["up"].t.size - 1, final["back"].t.size - 1
-    rec["files"] = files
-    rec["wall_time_s"] = time.perf_counter() - t0
-    return rec
+    problem = _ramp_problem(sh, target, name, settings.intervals)
+    path = out / f"{target}_{name}_N{settings.intervals}.json"
+    log: list = []
+    sol = _solve_cached(problem, path, lambda: sh.guess(problem, _ramp_start(sh, name)), log)
+    return {"target": target, "ramp": name, "file": str(path), "summary": sol.summary(), "log": log,
+            "wall_time_s": time.perf_counter() - t0}
+
+
+def refine_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, name: str) -> dict:
+    """Worker entry point: the mesh study of one ramp -- the mesh check (every interval halved) and, with
+    ``refine_rounds`` > 0, adaptive refinement until it passes (:func:`posturemap.trajopt.refine_mesh`),
+    warm-started from the first-mesh solution.  Cached as ``<target>_<name>_N<intervals>_mesh.json`` (+
+    ``.solution.json``, ``.check.json``: the final mesh's optimum and its halving)."""
+    t0 = time.perf_counter()
+    sh = _Shifts.get(subject_dir, settings.endpoints)
+    out = Path(subject_dir) / "trajopt" / settings.endpoints
+    problem = _ramp_problem(sh, target, name, settings.intervals)
+    first = to.PostureShiftSolution.load(out / f"{target}_{name}_N{settings.intervals}.json")
+    path = out / f"{target}_{name}_N{settings.intervals}_mesh.json"
+    want = {"problem": json.loads(to_json(problem.to_dict())), "first_objective": first.objective,
+            "threshold": settings.mesh_threshold, "max_rounds": settings.refine_rounds,
+            "max_intervals": settings.max_intervals, "version": 1}
+    if path.exists():
+        try:
+            old = read_json(path)
+            if old.get("request") == want:
+                return {**old, "log": [f"{path.name}: reused ({old['stopped']})"]}
+        except (ValueError, KeyError, TypeError, OSError):
+            pass
+    r = to.refine_mesh(problem, coarse=first, threshold=settings.mesh_threshold, max_rounds=settings.refine_rounds,
+                       max_intervals=settings.max_intervals)
+    files = {"solution": str(path.with_suffix(".solution.json")), "check": str(path.with_suffix(".check.json"))}
+    r["solution"].save(files["solution"])
+    r["check"].save(files["check"])
+    last = r["rounds"][-1]
+    rec = {"request": want, "target": target, "ramp": name, "passed": r["passed"], "stopped": r["stopped"],
+           "rounds": r["rounds"], "n_intervals": int(r["problem"].n_intervals),
+           "mesh": None if r["problem"].mesh is None else list(r["problem"].mesh), "files": files,
+           "solution": r["solution"].summary(), "check": r["check"].summary(), "wall_time_s": time.perf_counter() - t0}
+    atomic_write_json(path, rec)
+    return {**rec, "log": [f"{path.name}: {r['stopped']} after {len(r['rounds'])} round(s); {last['n_intervals'][0]} "
+                           f"intervals, halving changes the objective {100 * last['relative_change_objective']:.2f} %"]}
 
 
 # --- the stage --------------------------------------------------------------------------------------
+
+def _mirror_ramp(sh: "_Shifts", settings: LowerBoundSettings, target: str, source: str, name: str,
+                 first: dict, mesh: dict | None) -> tuple[dict, dict | None]:
+    """A ramp of ``target`` as the verified mirror image of ``source``'s (:func:`posturemap.trajopt.mirror_solution`):
+    the first-mesh solution and, with a mesh study, its final and check solutions; saved like solved ones."""
+    out = Path(sh.subject_dir) / "trajopt" / settings.endpoints
+    N = settings.intervals
+    problem = _ramp_problem(sh, target, name, N)
+    path = out / f"{target}_{name}_N{N}.json"
+    src = to.PostureShiftSolution.load(first["file"])
+    sol = to.mirror_solution(problem, src)
+    sol.save(path)
+    log = [f"{path.name}: mirror image of {Path(first['file']).name}, constraints within "
+           f"{sol.max_constraint_violation:.1e}"]
+    new_first = {"target": target, "ramp": name, "file": str(path), "summary": sol.summary(), "log": log,
+                 "mirror_of": source, "wall_time_s": 0.0}
+    if mesh is None:
+        return new_first, None
+    fine_problem = problem.with_(n_intervals=mesh["n_intervals"], mesh=None if mesh["mesh"] is None else tuple(mesh["mesh"]))
+    files = {}
+    for kind, prob in (("solution", fine_problem), ("check", fine_problem.halved())):
+        mirrored = to.mirror_solution(prob, to.PostureShiftSolution.load(mesh["files"][kind]))
+        files[kind] = str(out / f"{target}_{name}_N{N}_mesh.{kind}.json")
+        mirrored.save(files[kind])
+    new_mesh = {**{k: v for k, v in mesh.items() if k not in ("log", "request")}, "target": target, "files": files,
+                "mirror_of": source, "log": [f"{target} {name}: mesh study mirrored from {source}"]}
+    return new_first, new_mesh
+
 
 def _ann_efforts(subject_dir: Path, summary: dict, notes: list) -> tuple[dict, dict]:
     """ANN feedback efforts (and tracking) in the protocol, when run with the protocol's upper-limb gains."""
@@ -284,9 +300,9 @@ def stage_key(subject_dir: Path, settings: LowerBoundSettings) -> str:
 
 def run_lower_bound_stage(subject_dir, settings: LowerBoundSettings = LowerBoundSettings(), *, scheduler=None,
                           workers=None) -> dict:
-    """Solve every shift (in parallel), fit and run the dynamic activation map, replay the forward up-ramp in the
-    simulator, and write ``lower_bound[_<endpoints>].json`` (cached by its inputs)."""
-    from .grid import make_executor
+    """Solve every ramp on the first mesh, then its mesh study (in parallel, ramp by ramp); compose the protocol
+    bounds; fit and run the dynamic activation map; replay the forward up-ramp in the simulator; write
+    ``lower_bound[_<endpoints>].json`` (cached by its inputs)."""
     subject_dir = Path(subject_dir)
     for name in ("postures.json", "protocol_summary.json"):
         if not (subject_dir / name).exists():
@@ -298,18 +314,62 @@ def run_lower_bound_stage(subject_dir, settings: LowerBoundSettings = LowerBound
         if old.get("key") == key:
             return old
     t0 = time.perf_counter()
-    with make_executor(scheduler, workers, label="trajectory optimisation") as ex:
-        futures = {t: ex.submit(solve_shift, str(subject_dir), settings, t) for t in settings.targets}
-        per_target = {t: f.result() for t, f in futures.items()}
     sh = _Shifts.get(subject_dir, settings.endpoints)
     summary, notes = sh.summary, []
+    mirrored = ({t: MIRRORS[t] for t in settings.targets if MIRRORS.get(t) in settings.targets}
+                if settings.mirror and sh.model.has_mirror else {})
+    first, mesh = _solve_ramps(subject_dir, settings, [t for t in settings.targets if t not in mirrored],
+                               scheduler, workers)
+    for t, src in mirrored.items():
+        try:
+            for n in ("up", "back"):
+                first[(t, n)], m = _mirror_ramp(sh, settings, t, src, n, first[(src, n)], mesh.get((src, n)))
+                if m is not None:
+                    mesh[(t, n)] = m
+        except to.TrajOptError as exc:
+            notes.append(f"{t}: not mirrored from {src} ({exc}); solved instead")
+            f2, m2 = _solve_ramps(subject_dir, settings, [t], scheduler, workers)
+            first.update(f2)
+            mesh.update(m2)
+    per_target, solutions = {}, {}
+    for t in settings.targets:
+        z1, hold1 = sh.end(t)
+        sols = {n: to.PostureShiftSolution.load(first[(t, n)]["file"]) for n in ("up", "back")}
+        rec = {"target": t, "offset_m": sh.offsets[t].tolist(),
+               "hold_start": {k: sh.hold0[k] for k in ("status", "converged", "mean_effort_N", "z")},
+               "hold_target": {k: hold1[k] for k in ("status", "converged", "mean_effort_N", "z")},
+               "bound_first_mesh": to.protocol_lower_bound(sols["up"], sols["back"], sh.hold0, hold1, sh.timing),
+               "log": [line for n in ("up", "back") for line in first[(t, n)]["log"] + mesh.get((t, n), {}).get("log", [])],
+               "mesh": {}, "files": {n: first[(t, n)]["file"] for n in ("up", "back")},
+               "mirror_of": first[(t, "up")].get("mirror_of")}
+        final, check = dict(sols), dict(sols)
+        for n in ("up", "back"):
+            m = mesh.get((t, n))
+            if m is None:
+                continue
+            rec["mesh"][n] = {k: m[k] for k in ("passed", "stopped", "rounds", "n_intervals", "files", "wall_time_s",
+                                                "mirror_of") if k in m}
+            final[n] = to.PostureShiftSolution.load(m["files"]["solution"])
+            check[n] = to.PostureShiftSolution.load(m["files"]["check"])
+            rec["files"][n] = m["files"]["solution"]
+        rec["bound"] = to.protocol_lower_bound(final["up"], final["back"], sh.hold0, hold1, sh.timing)
+        if rec["mesh"]:
+            halved = to.protocol_lower_bound(check["up"], check["back"], sh.hold0, hold1, sh.timing)
+            e, e2 = rec["bound"]["mean_effort_N"], halved["mean_effort_N"]
+            rec["protocol_mesh_check"] = {"mean_effort_N": [e, e2], "change_N": abs(e - e2),
+                                          "relative_change": abs(e - e2) / max(abs(e2), 1e-12),
+                                          "passed": bool(abs(e - e2) < settings.mesh_threshold * abs(e2)
+                                                         and rec["bound"]["converged"] and halved["converged"])}
+        for n in ("up", "back"):
+            rec[n] = final[n].summary()
+            rec[n]["n_intervals"] = int(final[n].t.size - 1)
+        per_target[t] = rec
+        solutions[t] = final
     efforts = {c: dict(v) for c, v in summary["efforts_N"].items()}
     tracking = {c: dict(v) for c, v in summary.get("tracking_rms_m", {}).items()}
     ann, ann_tracking = _ann_efforts(subject_dir, summary, notes)
     efforts.update(ann)
     tracking.update(ann_tracking)
-    solutions = {t: {n: to.PostureShiftSolution.load(rec["files"][n]) for n in ("up", "back")}
-                 for t, rec in per_target.items()}
 
     replay = None
     if settings.replay and "forward" in solutions:
@@ -329,17 +389,35 @@ def run_lower_bound_stage(subject_dir, settings: LowerBoundSettings = LowerBound
     if settings.dynamic_map:
         dmap_rec = _dynamic_map(sh, subject_dir, settings, solutions, per_target, efforts, tracking, notes)
 
+    ramp_checks = [m["passed"] for rec in per_target.values() for m in rec["mesh"].values()]
+    if ramp_checks and not all(ramp_checks):
+        worst = max((m["rounds"][-1]["relative_change_objective"], f"{t} {n}") for t, rec in per_target.items()
+                    for n, m in rec["mesh"].items())
+        notes.append(f"ramps alone: the mesh check passes for {sum(ramp_checks)} of {len(ramp_checks)} (largest change "
+                     f"of a ramp's objective on halving: {100 * worst[0]:.1f} %, {worst[1]})")
     for t, rec in per_target.items():
-        for name, m in rec["mesh"].items():
-            if not m["passed"]:
-                last = m["rounds"][-1]
-                notes.append(f"{t} {name}-ramp: mesh check not passed ({m['stopped']}; halving the last mesh of "
-                             f"{last['n_intervals'][0]} intervals changes the objective "
-                             f"{100 * last['relative_change_objective']:.1f} %, the mean effort "
-                             f"{100 * last['relative_change_effort']:.1f} %)")
-        for name in ("up", "back"):
-            if not rec[name]["converged"]:
-                notes.append(f"{t} {name}-ramp: NOT CONVERGED ({rec[name]['status']})")
+        pm = rec.get("protocol_mesh_check")
+        if pm:
+            # what the change does to the reported metric: percent of the possible reduction, in points
+            e_ul = efforts.get("ul_alone", {}).get(t)
+            pp = {}
+            for c, row in efforts.items():
+                if row.get(t) is None or e_ul is None:
+                    continue
+                a, b = (percent_of_possible({"ul_alone": {t: e_ul}, c: {t: row[t]}}, {t: e})[c][t]
+                        for e in pm["mean_effort_N"])
+                if a is not None and b is not None:
+                    pp[c] = abs(a - b)
+            pm["percent_of_possible_change_pp"] = pp
+            if not pm["passed"]:
+                notes.append(f"{t}: the protocol's optimum changes {100 * pm['relative_change']:.1f} % "
+                             f"({1000 * pm['change_N']:.2f} mN of {pm['mean_effort_N'][0]:.4f} N) when every ramp "
+                             f"interval is halved (criterion {100 * settings.mesh_threshold:.0f} %); the percent of "
+                             f"the possible reduction moves by at most "
+                             f"{max(pm['percent_of_possible_change_pp'].values(), default=0.0):.3f} points")
+        for n in ("up", "back"):
+            if not rec[n]["converged"]:
+                notes.append(f"{t} {n}-ramp: NOT CONVERGED ({rec[n]['status']})")
     report = {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "key": key, "settings": dataclasses.asdict(settings),
               "timing": dataclasses.asdict(sh.timing), "weights": dataclasses.asdict(sh.template.weights),
               "com_tolerance_m": sh.template.com_tolerance, "targets": per_target, "controller_efforts_N": efforts,
@@ -349,6 +427,23 @@ def run_lower_bound_stage(subject_dir, settings: LowerBoundSettings = LowerBound
               "notes": notes, "wall_time_s": time.perf_counter() - t0}
     atomic_write_json(path, report)
     return report
+
+
+def _solve_ramps(subject_dir, settings, targets, scheduler, workers) -> tuple[dict, dict]:
+    """First-mesh solves, then the mesh studies, of both ramps of every target (parallel)."""
+    from .grid import make_executor
+    ramps = [(t, n) for t in targets for n in ("up", "back")]
+    if not ramps:
+        return {}, {}
+    with make_executor(scheduler, workers, label="trajectory optimisation") as ex:
+        futures = {r: ex.submit(solve_ramp, str(subject_dir), settings, *r) for r in ramps}
+        first = {r: f.result() for r, f in futures.items()}
+        mesh = {}
+        if settings.mesh_check:
+            futures = {r: ex.submit(refine_ramp, str(subject_dir), settings, *r) for r in ramps
+                       if first[r]["summary"]["converged"]}
+            mesh = {r: f.result() for r, f in futures.items()}
+    return first, mesh
 
 
 def _problem_of(sh: _Shifts, sol: to.PostureShiftSolution) -> to.PostureShiftProblem:

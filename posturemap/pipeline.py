@@ -186,7 +186,7 @@ def run_shift_stages(cfg: dict, out: Path, *, scheduler=None, workers=None, prog
 def run_seed000_stages(cfg: dict, results: Path, seed002_dir: Path | None = None, upto: str | None = None) -> dict:
     """Seed 000 on our model of its subject: induced accelerations, the acceleration-stimulation map and
     ANN, the accelerometer regression, the gain tuning and the evaluation; with the seed-002 subject's
-    artifacts also the posture-shift protocol with this controller as the third condition.
+    artifacts also the posture-shift protocol with this controller as a further condition.
 
     Writes ``<results>/<subject>/seed000/{induced,accel_map,ann,regression,tuning,evaluation}.json``
     (each cached by its inputs) and ``<seed002_dir>/seed000_posture_shift.json``; ``upto`` stops after the

@@ -567,16 +567,18 @@ class _ShiftNLP:
         h = problem.interval_lengths
         Fb, Gb, Cb = ph.node_jacobian().map(n1)(Y)
         Fd = ca.diagcat(*ca.horzsplit(Fb, ny))                   # (nx n1) x (ny n1)
-        select = np.zeros((nx * N, ny * n1))
-        for k in range(N):
-            select[k * nx:(k + 1) * nx, k * ny:k * ny + nx] = -np.eye(nx)
-            select[k * nx:(k + 1) * nx, (k + 1) * ny:(k + 1) * ny + nx] = np.eye(nx)
+        # sparse constants built from triplets: dense ones grow as N^2 (hundreds of MB at N = 100)
+        rows = np.tile(np.arange(nx * N), 2)
+        k_of_row, i_of_row = np.divmod(np.arange(nx * N), nx)
+        cols = np.concatenate([k_of_row * ny + i_of_row, (k_of_row + 1) * ny + i_of_row])
+        vals = np.concatenate([-np.ones(nx * N), np.ones(nx * N)])
+        select = _triplet(rows, cols, vals, nx * N, ny * n1)
         cL, cR = self.scheme_weights(problem)
         hk = np.repeat(h, nx)                                  # each defect row's interval length
-        DL = ca.DM(np.diag(np.tile(cL, N) * hk))
-        DR = ca.DM(np.diag(np.tile(cR, N) * hk))
-        J_def = ca.sparsify(ca.DM(select)) - (ca.mtimes(ca.sparsify(DL), Fd[0:nx * N, :])
-                                              + ca.mtimes(ca.sparsify(DR), Fd[nx:nx * n1, :]))
+        diag = np.arange(nx * N)
+        DL = _triplet(diag, diag, np.tile(cL, N) * hk, nx * N, nx * N)
+        DR = _triplet(diag, diag, np.tile(cR, N) * hk, nx * N, nx * N)
+        J_def = select - (ca.mtimes(DL, Fd[0:nx * N, :]) + ca.mtimes(DR, Fd[nx:nx * n1, :]))
         blocks = [J_def, ca.diagcat(*ca.horzsplit(Gb, ny))]
         if track:
             Cd = ca.diagcat(*ca.horzsplit(Cb, ny))[2:2 * N, :]
@@ -611,10 +613,22 @@ class _ShiftNLP:
         H = ca.diagcat(*ca.horzsplit(blocks, ny))
         if problem.weights.force_rate > 0:
             # the force-rate term couples neighbouring nodes; it is quadratic: a constant Hessian
-            H_rate = ca.Function("hr", [x], [ca.triu(ca.hessian(problem.weights.force_rate * self.force_rate_expr,
-                                                                  x)[0])])(np.zeros(self.nx_total))
-            H = H + lam_f * ca.sparsify(H_rate)
+            H = H + lam_f * self._force_rate_hessian(problem)
         return ca.Function("nlp_hess_l", [x, P, lam_f, lam_g], [H], ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+
+    def _force_rate_hessian(self, problem) -> ca.DM:
+        """Upper triangle of the (constant) Hessian of w sum_k |FS (F_k+1 - F_k)|^2 / (h_k T) in the decision vector."""
+        ph, N, ny = self.ph, self.N, self.ny
+        c = 2.0 * problem.weights.force_rate * FORCE_SCALE ** 2 / (problem.interval_lengths * problem.horizon)
+        diag = np.zeros(N + 1)
+        diag[:-1] += c
+        diag[1:] += c
+        force_rows = ph.nx + ph.nm + np.arange(6)                 # the shoulder forces within a node's block
+        a = (np.arange(N + 1)[:, None] * ny + force_rows[None, :])  # (N+1, 6) variable indices
+        rows = np.concatenate([a.ravel(), a[:-1].ravel()])
+        cols = np.concatenate([a.ravel(), a[1:].ravel()])
+        vals = np.concatenate([np.repeat(diag, 6), -np.repeat(c, 6)])
+        return _triplet(rows, cols, vals, self.nx_total, self.nx_total)
 
     def parameters(self, problem: PostureShiftProblem) -> np.ndarray:
         ph = self.ph
@@ -659,6 +673,18 @@ class _ShiftNLP:
     def shapes(self):
         n1 = self.N + 1
         return ((self.ph.nx, n1), (self.ph.nu, n1), (self.ph.nw, n1))
+
+
+def _triplet(rows, cols, vals, n_rows, n_cols) -> ca.DM:
+    """A sparse DM from (row, column, value) triplets; duplicates are summed, zeros kept out of the pattern."""
+    from scipy.sparse import coo_matrix
+    m = coo_matrix((np.asarray(vals, dtype=float), (np.asarray(rows), np.asarray(cols))),
+                   shape=(int(n_rows), int(n_cols))).tocsc()
+    m.sum_duplicates()
+    m.eliminate_zeros()
+    m.sort_indices()
+    sp = ca.Sparsity(int(n_rows), int(n_cols), m.indptr.astype(int).tolist(), m.indices.astype(int).tolist())
+    return ca.DM(sp, m.data)
 
 
 def _nlp_for(problem: PostureShiftProblem, hessian, ipopt_options, expand=False) -> _ShiftNLP:
@@ -711,6 +737,8 @@ class PostureShiftSolution:
     problem: dict
     muscle_names: tuple
     raw: np.ndarray = dataclasses.field(repr=False, default=None)   # the NLP's decision vector
+    # IPOPT's multipliers: {"g": {constraint block: (rows, columns) array}, "x": (ny, N+1)}, for warm starts
+    multipliers: dict | None = dataclasses.field(repr=False, default=None)
 
     @property
     def effort(self) -> np.ndarray:
@@ -740,6 +768,9 @@ class PostureShiftSolution:
         for k in ("t", "z", "v", "vdot", "activations", "excitations", "shoulder_forces", "sole_wrenches", "com",
                   "com_reference", "muscle_forces"):
             d[k] = np.asarray(getattr(self, k)).tolist()
+        if self.multipliers is not None:
+            d["multipliers"] = {"g": {k: np.asarray(v).tolist() for k, v in self.multipliers["g"].items()},
+                                "x": np.asarray(self.multipliers["x"]).tolist()}
         return d
 
     def save(self, path) -> Path:
@@ -758,7 +789,11 @@ class PostureShiftSolution:
             "status", "success", "converged", "iterations", "solve_time_s", "build_time_s", "n_variables",
             "n_constraints", "hessian", "objective", "mean_effort_N", "effort_integral_Ns", "mean_excitation_sq",
             "max_constraint_violation", "max_sole_drift_m", "max_sole_drift_rad", "max_com_error_m")}
-        return cls(**scalars, **arrays, problem=d["problem"], muscle_names=tuple(d["muscle_names"]))
+        mult = d.get("multipliers")
+        if mult is not None:
+            mult = {"g": {k: np.asarray(v, dtype=float) for k, v in mult["g"].items()},
+                    "x": np.asarray(mult["x"], dtype=float)}
+        return cls(**scalars, **arrays, problem=d["problem"], muscle_names=tuple(d["muscle_names"]), multipliers=mult)
 
 
 # --- initial guesses ----------------------------------------------------------------------------------
@@ -899,19 +934,33 @@ IPOPT_DEFAULTS = {
 }
 
 
+WARM_START_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bound_push": 1e-9,
+                      "warm_start_bound_frac": 1e-9, "warm_start_slack_bound_push": 1e-9,
+                      "warm_start_slack_bound_frac": 1e-9, "warm_start_mult_bound_push": 1e-9}
+
+
 def solve_posture_shift(problem: PostureShiftProblem, initial_guess=None, *, hessian: str = "exact",
-                        ipopt_options: dict | None = None, expand: bool = False) -> PostureShiftSolution:
+                        ipopt_options: dict | None = None, expand: bool = False,
+                        warm_start: bool = True) -> PostureShiftSolution:
     """Solve the shift's NLP (IPOPT, MUMPS).  ``initial_guess``: a dict from :func:`quasi_static_guess`,
     :func:`guess_from_simulation` or :func:`guess_from_solution`, a :class:`PostureShiftSolution`, or None
-    (quasi-static guess).  A solve that does not converge returns its last iterate with
-    ``converged=False`` and IPOPT's status; it does not raise."""
+    (quasi-static guess).  A solution carrying IPOPT's multipliers (any solve of this module) starts a
+    warm start when ``warm_start``: primal and dual variables mapped onto the problem's mesh
+    (:func:`map_multipliers`) and a small initial barrier parameter, so a solve on a refined mesh
+    continues from the coarse optimum instead of re-entering the barrier path.  A solve that does not
+    converge returns its last iterate with ``converged=False`` and IPOPT's status; it does not raise."""
     if not isinstance(problem, PostureShiftProblem):
         raise TrajOptError(f"problem must be a PostureShiftProblem, got {type(problem).__name__}")
     opts = {**IPOPT_DEFAULTS, **(ipopt_options or {})}
+    duals = None
+    if warm_start and isinstance(initial_guess, PostureShiftSolution) and initial_guess.multipliers is not None:
+        opts = {**IPOPT_DEFAULTS, **WARM_START_OPTIONS, **(ipopt_options or {})}
     nlp = _nlp_for(problem, hessian, opts, expand)
     if initial_guess is None:
         initial_guess = quasi_static_guess(problem)
     elif isinstance(initial_guess, PostureShiftSolution):
+        if opts.get("warm_start_init_point") == "yes" and initial_guess.multipliers is not None:
+            duals = map_multipliers(initial_guess, problem, nlp)
         initial_guess = guess_from_solution(problem, initial_guess)
     try:
         X0, U0, W0 = (np.asarray(initial_guess[k], dtype=float) for k in ("X", "U", "W"))
@@ -926,8 +975,9 @@ def solve_posture_shift(problem: PostureShiftProblem, initial_guess=None, *, hes
     lbx, ubx = nlp.bounds(problem)
     x0 = np.clip(nlp.pack(X0, U0, W0), lbx, ubx)
     t0 = time.perf_counter()
+    kw = {} if duals is None else {"lam_g0": duals[0], "lam_x0": duals[1]}
     with limit_blas_threads(1):     # deterministic KKT solves, and faster on small systems (posturemap.blas)
-        sol = nlp.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+        sol = nlp.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg, **kw)
     solve_time = time.perf_counter() - t0
     stats = nlp.solver.stats()
     x = np.array(sol["x"]).ravel()
@@ -937,8 +987,67 @@ def solve_posture_shift(problem: PostureShiftProblem, initial_guess=None, *, hes
     viol = max(viol, float(np.max(np.maximum(lbx - x, 0.0))), float(np.max(np.maximum(x - ubx, 0.0))))
     status = str(stats.get("return_status", "unknown"))
     success = status in _SUCCESS
-    return _make_solution(problem, nlp, x, status, success, viol, int(stats.get("iter_count", -1)), solve_time,
-                          float(sol["f"]), hessian)
+    out = _make_solution(problem, nlp, x, status, success, viol, int(stats.get("iter_count", -1)), solve_time,
+                         float(sol["f"]), hessian)
+    lam_g = np.array(sol["lam_g"]).ravel()
+    out.multipliers = {"g": {name: lam_g[a:b] for name, (a, b) in nlp.g_blocks.items()},
+                       "x": np.array(sol["lam_x"]).reshape((nlp.ny, nlp.N + 1), order="F")}
+    return out
+
+
+_NODE_BLOCKS = ("dynamics_and_welds",)          # one column per node
+_INNER_BLOCKS = ("com_band_low", "com_band_high")   # one column per interior node
+
+
+def _quadrature(t) -> np.ndarray:
+    h = np.diff(t)
+    q = np.zeros(t.size)
+    q[:-1] += 0.5 * h
+    q[1:] += 0.5 * h
+    return q
+
+
+def map_multipliers(source: PostureShiftSolution, problem: PostureShiftProblem, nlp=None):
+    """IPOPT multipliers (lam_g, lam_x) of ``source`` mapped onto ``problem``'s mesh (same horizon).
+
+    The multipliers of node-wise terms (path constraints, CoM band, variable bounds) are quadrature weight
+    x a continuous density: the density is interpolated in time and multiplied by the new weights; the
+    defects' multipliers are the costate (no weight): piecewise constant over the source's intervals,
+    read at the new intervals' midpoints; the boundary constraints' are copied."""
+    nlp = nlp or _nlp_for(problem, source.hessian, IPOPT_DEFAULTS)
+    m = source.multipliers
+    if m is None:
+        raise TrajOptError("the source solution carries no multipliers")
+    ts, tt = np.asarray(source.t, dtype=float), problem.times
+    if abs(ts[-1] - tt[-1]) > 1e-9:
+        raise TrajOptError("the source solution has another horizon")
+    qs, qt = _quadrature(ts), _quadrature(tt)
+
+    def density_map(arr, s_cols, t_cols):
+        arr = np.asarray(arr, dtype=float)
+        dens = arr / qs[s_cols][None, :]
+        return np.stack([np.interp(tt[t_cols], ts[s_cols], d) for d in dens]) * qt[t_cols][None, :]
+
+    N = problem.n_intervals
+    lam_g = np.zeros(nlp.n_constraints)
+    for name, (a, b) in nlp.g_blocks.items():
+        src = np.asarray(m["g"][name], dtype=float)
+        if name == "defects":
+            src = src.reshape(-1, ts.size - 1, order="F")
+            mid = 0.5 * (tt[1:] + tt[:-1])
+            k = np.clip(np.searchsorted(ts, mid) - 1, 0, ts.size - 2)
+            val = src[:, k]
+        elif name in _NODE_BLOCKS:
+            val = density_map(src.reshape(-1, ts.size, order="F"), slice(None), slice(None))
+        elif name in _INNER_BLOCKS:
+            val = density_map(src.reshape(2, ts.size - 2, order="F"), slice(1, -1), slice(1, N))
+        else:
+            val = src
+        lam_g[a:b] = np.asarray(val).ravel(order="F")
+    lam_x = density_map(m["x"], slice(None), slice(None))
+    # the fixed start state's multipliers carry the start's reaction, not a density
+    lam_x[:, 0] = np.asarray(m["x"])[:, 0]
+    return lam_g, lam_x.ravel(order="F")
 
 
 def _make_solution(problem, nlp, x, status, success, viol, iterations, solve_time, objective, hessian):
@@ -970,6 +1079,72 @@ def _make_solution(problem, nlp, x, status, success, viol, iterations, solve_tim
         max_com_error_m=com_err, t=t, z=Z, v=V, vdot=W[:nv].T, activations=ACT, excitations=E,
         shoulder_forces=F, sole_wrenches=lam, com=com, com_reference=ref, muscle_forces=mf,
         problem=problem.to_dict(), muscle_names=tuple(problem.muscles.names), raw=x)
+
+
+# --- left/right mirror ------------------------------------------------------------------------------
+
+_S = np.array([1.0, -1.0, 1.0])        # y -> -y
+
+
+def _mirror_muscle_index(names) -> np.ndarray:
+    swap = {"_r": "_l", "_l": "_r"}
+    idx = []
+    for n in names:
+        other = n[:-2] + swap[n[-2:]] if n[-2:] in swap else n
+        if other not in names:
+            raise TrajOptError(f"muscle {n} has no mirror partner {other} in the set")
+        idx.append(list(names).index(other))
+    return np.array(idx)
+
+
+def mirror_solution(problem: PostureShiftProblem, solution: PostureShiftSolution, tol: float = 1e-6) -> PostureShiftSolution:
+    """The left/right mirror image of ``solution`` as a solution of ``problem`` (the mirrored shift), verified.
+
+    Both feet are held alike and the model is mirror-symmetric, so the mirror image of an optimal shift is
+    an optimal shift of the mirrored problem.  Mapped: z (the model's mirror map), the Pinocchio velocity
+    and acceleration (base linear (x, -y, z), angular (-x, y, -z) in the base frame; joints as z), the
+    muscles' sides, the shoulder forces (sides swapped, y negated), the sole wrenches (sides swapped;
+    force (x, -y, z), moment (-x, y, -z) in the sole frames).  Verified on the problem's own NLP: every
+    constraint within ``tol`` and the same objective (relative ``tol``); otherwise TrajOptError -- solve it
+    instead."""
+    model = problem.model
+    if not model.has_mirror:
+        raise TrajOptError(f"model {model.name} has no mirror map")
+    if solution.t.size != problem.n_intervals + 1 or not np.allclose(solution.t, problem.times, atol=1e-9):
+        raise TrajOptError("the solution's mesh is not the problem's")
+    ph = node_physics(problem)
+    nlp = _nlp_for(problem, solution.hessian, IPOPT_DEFAULTS)
+
+    def mirror_v(V):
+        V = np.asarray(V, dtype=float)
+        out = np.array([model.mirror_z(np.concatenate([np.zeros(6), v[6:]])) for v in V])
+        out[:, 0:3] = V[:, 0:3] * _S
+        out[:, 3:6] = -V[:, 3:6] * _S
+        return out
+    Z = np.array([model.mirror_z(z) for z in solution.z])
+    mi = _mirror_muscle_index(solution.muscle_names)
+    ACT, E = solution.activations[:, mi], solution.excitations[:, mi]
+    F = solution.shoulder_forces[:, ::-1, :] * _S
+    lam = solution.sole_wrenches[:, ::-1, :].copy()
+    lam[..., 0:3] *= _S
+    lam[..., 3:6] *= -_S
+    X = np.vstack([Z.T, mirror_v(solution.v).T, ACT.T])
+    U = np.vstack([E.T, (F.reshape(-1, 6) / FORCE_SCALE).T])
+    W = np.vstack([mirror_v(solution.vdot).T, (lam.reshape(-1, 12) / ph.weight).T])
+    x = nlp.pack(X, U, W)
+    p = nlp.parameters(problem)
+    g = np.array(nlp.g_fun(x, p)).ravel()
+    lbx, ubx = nlp.bounds(problem)
+    viol = float(max(np.max(np.maximum(nlp.lbg - g, 0.0), initial=0.0), np.max(np.maximum(g - nlp.ubg, 0.0), initial=0.0),
+                     np.max(np.maximum(lbx - x, 0.0)), np.max(np.maximum(x - ubx, 0.0))))
+    f = float(nlp.f_fun(x, p))
+    if viol > max(tol, 2 * solution.max_constraint_violation) or abs(f - solution.objective) > tol * max(1.0, abs(f)):
+        raise TrajOptError(f"the mirror image is not a solution of {problem.label or 'the problem'}: constraint "
+                           f"violation {viol:.2e}, objective {f:.6g} vs {solution.objective:.6g}")
+    out = _make_solution(problem, nlp, x, solution.status, solution.success, viol, 0, 0.0, f, solution.hessian)
+    out.converged = bool(solution.converged and viol <= 1e-6)
+    out.problem = dict(out.problem, mirror_of=solution.problem.get("label", ""))
+    return out
 
 
 # --- mesh convergence ------------------------------------------------------------------------------

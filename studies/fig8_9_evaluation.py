@@ -5,7 +5,7 @@ controller and with constant stimulation; we simulate it, plus the external-pert
 (pelvis pushes) and sensitivity variants.  Reads ``<subject>/seed000/{induced,ann,regression,tuning}.json``;
 computes (or reads) ``evaluation.json``; writes ``fig8_evaluation.png``, ``fig9_stimulation.png`` and
 ``fig8_9_evaluation.{md,csv}``; with the seed-002 subject's artifacts also runs the seed-002 posture-shift
-protocol with this controller as the third condition (``<results>/audu2014/seed000_posture_shift.json``).
+protocol with this controller as a further condition (``<results>/audu2014/seed000_posture_shift.json``).
 """
 
 import inspect
@@ -171,7 +171,7 @@ def _comparison_rows(d: dict, me: float, ess: float) -> list[dict]:
 
 
 def _posture_shift(subject_dir: Path) -> str:
-    """The seed-002 posture-shift protocol with the ANN feedback as the third condition (needs the seed-002
+    """The seed-002 posture-shift protocol with the ANN feedback as a further condition (needs the seed-002
     subject's joint-angle map, activation map and statics in ``<results>/audu2014``)."""
     audu = subject_dir.parent / "audu2014"
     if not (audu / "seed000_posture_shift.json").exists():
@@ -179,19 +179,22 @@ def _posture_shift(subject_dir: Path) -> str:
     d = read_stage(audu / "seed000_posture_shift.json", "seed-000 posture-shift")
     head = "| target | " + " | ".join(d["conditions"]) + " |"
     lines = ["Seed-002 posture-shift protocol (subject audu2014), mean upper-limb effort (N) with the ANN feedback "
-             "as the third condition:", "", head, "|---" * (1 + len(d["conditions"])) + "|"]
+             "as further conditions:", "", head, "|---" * (1 + len(d["conditions"])) + "|"]
     for t, row in d["effort_N"].items():
         lines.append(f"| {t} | " + " | ".join(f"{row[c]:.1f}" if row.get(c) is not None else "-"
                                               for c in d["conditions"]) + " |")
     act, pk = d["fraction_of_updates_active"], d["peak_sensed_acceleration_mm_s2"]
     db = min(d["deadband_mm_s2"].values())
+    a_max, p_max = max(act["ann_feedback"].values()), max(pk["ann_feedback"].values())
+    why = (f"the CoM accelerations of the shifts (up to {p_max:.0f} mm/s^2 with the arms' PD) exceed the deadband "
+           f"({db:.0f} mm/s^2 at its smallest, 15 % of the map's maximum), so the feedback works against the "
+           "commanded motion as it would against a perturbation" if p_max > db else
+           f"the 6-s shifts give CoM accelerations up to {p_max:.0f} mm/s^2, below the smallest deadband "
+           f"({db:.0f} mm/s^2, 15 % of the map's maximum), so the controller leaves slow posture shifts to the arms")
     lines += ["", f"Upper-limb gains: {d['upper_limb_gains_source']}.  With seed 000's deadband the feedback acted in "
-              f"at most {100 * max(act['ann_feedback'].values()):.0f} % of its updates: the 6-s shifts give CoM "
-              f"accelerations up to {max(pk['ann_feedback'].values()):.0f} mm/s^2, below the smallest deadband "
-              f"({db:.0f} mm/s^2, 15 % of the map's maximum), so by design the acceleration controller leaves slow "
-              "posture shifts to the arms.  Without the deadband (our variant) it acted in "
-              f"{100 * min(act['ann_feedback_no_deadband'].values()):.0f}-{100 * max(act['ann_feedback_no_deadband'].values()):.0f} "
-              "% of its updates."]
+              f"up to {100 * a_max:.0f} % of its updates: {why}.  Without the deadband (our variant) it acted in "
+              f"{100 * min(act['ann_feedback_no_deadband'].values()):.0f}-"
+              f"{100 * max(act['ann_feedback_no_deadband'].values()):.0f} % of its updates."]
     return "\n".join(lines)
 
 

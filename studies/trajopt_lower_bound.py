@@ -32,14 +32,14 @@ def main(results: Path, subject_dir: Path, endpoints: str = "least-effort") -> l
     rep = read_stage(subject_dir / f"lower_bound{suffix}.json", "trajectory-optimisation (posturemap trajopt)")
     targets = list(rep["targets"])
     efforts, pct = rep["controller_efforts_N"], rep["percent_of_possible"]
-    header = ["target", "optimal_N", "optimal_converged", "mesh_check_passed"]
+    header = ["target", "optimal_N", "optimal_converged", "protocol_mesh_check_passed"]
     for key, _ in CONTROLLERS:
         header += [f"{key}_N", f"{key}_percent_of_possible"]
     rows = []
     for t in targets:
         rec = rep["targets"][t]
-        row = [TARGET_LABELS[t], rec["bound"]["mean_effort_N"], rec["bound"]["converged"],
-               all(m["passed"] for m in rec["mesh"].values()) if rec["mesh"] else ""]
+        pm = rec.get("protocol_mesh_check")
+        row = [TARGET_LABELS[t], rec["bound"]["mean_effort_N"], rec["bound"]["converged"], pm["passed"] if pm else ""]
         for key, _ in CONTROLLERS:
             e, p = efforts.get(key, {}).get(t), pct.get(key, {}).get(t)
             row += ["" if e is None else e, "" if p is None else p]
@@ -118,8 +118,9 @@ def _markdown(rep, rows, endpoints) -> str:
              "percent of the possible reduction each controller achieves, 100 (E_UL alone - E) / (E_UL alone - "
              "E_optimal).  The optimum: static holds of the end postures + optimal 6-s ramps between them "
              f"(excitations and shoulder forces free, CoM within {rep['com_tolerance_m'] * 1000:.0f} mm of the "
-             f"commanded ramp, direct collocation from {s['intervals']} intervals, refined until halving every "
-             f"interval changes the ramp's optimum by < {100 * s['mesh_threshold']:.0f} %, IPOPT); end postures: "
+             f"commanded ramp, direct collocation on {s['intervals']} intervals"
+             + (f", refined adaptively (up to {s['refine_rounds']} rounds)" if s["refine_rounds"] else "")
+             + ", IPOPT; the mesh check below); end postures: "
              + ("the least-effort hold postures at the neutral and target CoM (the protocol's optimum)."
                 if endpoints == "least-effort" else
                 "seed 002's posture optimisation at the neutral and target CoM (the grid's method; the postures the "
@@ -131,33 +132,54 @@ def _markdown(rep, rows, endpoints) -> str:
     for r in rows:
         cells = [f"{_fmt(r[4 + 2 * i])} ({_fmt(r[5 + 2 * i], 0)} %)" if r[4 + 2 * i] != "" else "missing"
                  for i in range(len(CONTROLLERS))]
-        flags = ("" if r[2] else " (NOT CONVERGED)") + ("" if r[3] in (True, "") else " (mesh check not passed)")
+        flags = ("" if r[2] else " (NOT CONVERGED)") + ("" if r[3] in (True, "") else " (mesh check: see below)")
         lines.append(f"| {r[0]} | {_fmt(r[1], 2)}{flags} | " + " | ".join(cells) + " |")
     lines += ["", "## The optimum, piece by piece", "",
               "| shift | hold at neutral (N) | hold at target (N) | up-ramp mean (N) | back-ramp mean (N) | up: status, "
               "iterations, s, intervals | back: status, iterations, s, intervals |", "|---|---|---|---|---|---|---|"]
     for t, rec in rep["targets"].items():
         b, up, bk = rec["bound"], rec["up"], rec["back"]
+        if rec.get("mirror_of"):
+            how = [f"mirror image of {TARGET_LABELS[rec['mirror_of']]} ({r['status']}; constraints within "
+                   f"{r['max_constraint_violation']:.0e}), {r['n_intervals']}" for r in (up, bk)]
+        else:
+            how = [f"{r['status']}, {r['iterations']}, {r['solve_time_s']:.0f}, {r['n_intervals']}" for r in (up, bk)]
         lines.append(f"| {TARGET_LABELS[t]} | {b['hold_effort_start_N']:.2f} | {b['hold_effort_target_N']:.2f} | "
-                     f"{up['mean_effort_N']:.2f} | {bk['mean_effort_N']:.2f} | {up['status']}, {up['iterations']}, "
-                     f"{up['solve_time_s']:.0f}, {up['n_intervals']} | {bk['status']}, {bk['iterations']}, "
-                     f"{bk['solve_time_s']:.0f}, {bk['n_intervals']} |")
+                     f"{up['mean_effort_N']:.2f} | {bk['mean_effort_N']:.2f} | {how[0]} | {how[1]} |")
     if any(rec["mesh"] for rec in rep["targets"].values()):
-        lines += ["", "## Mesh refinement", "",
-                  "Each round solves the ramp on its mesh and on the mesh with every interval halved; the intervals "
-                  "where the halving moved the objective most (those carrying 80 % of the change) are cut for the "
-                  "next round.  Passed: both converged and the objective and the mean effort each changed by "
-                  f"< {100 * s['mesh_threshold']:.0f} %.", "",
+        refine = s["refine_rounds"] > 0
+        lines += ["", "## Mesh check" + (" and refinement" if refine else ""), "",
+                  "The protocol's optimum (the number above) with every ramp's intervals halved; passed: both solves "
+                  f"converged and it changed by < {100 * s['mesh_threshold']:.0f} %.", "",
+                  "| shift | protocol optimum, mesh -> halved (N) | change | result | largest effect on a percent of "
+                  "the possible (points) |", "|---|---|---|---|---|"]
+        for t, rec in rep["targets"].items():
+            pm = rec.get("protocol_mesh_check")
+            if pm:
+                lines.append(f"| {TARGET_LABELS[t]} | {pm['mean_effort_N'][0]:.4f} -> {pm['mean_effort_N'][1]:.4f} | "
+                             f"{100 * pm['relative_change']:.2f} % ({1000 * pm['change_N']:.2f} mN) | "
+                             f"{'passed' if pm['passed'] else 'NOT PASSED'} | "
+                             f"{max(pm.get('percent_of_possible_change_pp', {}).values(), default=float('nan')):.3f} |")
+        lines += ["", "Each ramp alone (objective = mean UL effort + the excitation and regularisation terms)"
+                  + (": each round solves the ramp on its mesh and on the halved mesh; the intervals where the halving "
+                     "moved the objective most (those carrying 80 % of the change) are cut for the next round." if refine
+                     else "; refinement rounds: 0 (`posturemap trajopt --refine-rounds N` refines adaptively)."), "",
                   "| ramp | rounds: intervals (objective change, effort change) | smallest interval (ms) | result | "
-                  "protocol effort, first mesh -> final (N) |", "|---|---|---|---|---|"]
+                  "check solve (iterations, s) |", "|---|---|---|---|---|"]
         for t, rec in rep["targets"].items():
             for name, m in rec["mesh"].items():
                 steps = "; ".join(f"{r['n_intervals'][0]} ({100 * r['relative_change_objective']:.1f} %, "
                                   f"{100 * r['relative_change_effort']:.1f} %)" for r in m["rounds"])
-                small = m["rounds"][-1].get("smallest_interval_s")
-                lines.append(f"| {TARGET_LABELS[t]} {name} | {steps} | {_fmt(None if small is None else 1e3 * small)} | "
-                             f"{'passed' if m['passed'] else 'NOT PASSED: ' + m['stopped']} | "
-                             f"{rec['bound_first_mesh']['mean_effort_N']:.3f} -> {rec['bound']['mean_effort_N']:.3f} |")
+                last = m["rounds"][-1]
+                lines.append(f"| {TARGET_LABELS[t]} {name} | {steps} | {1e3 * last['smallest_interval_s']:.0f} | "
+                             f"{'passed' if m['passed'] else 'not passed' + ('' if s['refine_rounds'] == 0 else ': ' + m['stopped'])}"
+                             f"{' (mirror of ' + TARGET_LABELS[m['mirror_of']] + ')' if m.get('mirror_of') else ''} | "
+                             f"{last['solve_time_s'][1]:.0f} s |")
+        lines += ["", "A ramp alone is mesh-sensitive: its optimum uses almost no UL force until the last intervals, "
+                  "then moves quickly into the target posture while the shoulder force rises to the hold's; the finer "
+                  "the mesh, the shorter this final transient and the smaller its cost (README: the refinement "
+                  "experiment).  The protocol's optimum, "
+                  "dominated by the holds, is what the table reports."]
     rp = rep.get("replay_forward_up")
     if rp:
         ol, st = rp["open_loop"], rp["stabilised"]

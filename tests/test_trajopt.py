@@ -107,6 +107,45 @@ def test_non_uniform_mesh(tiny, tiny_solution):
         tiny.split([4])
 
 
+def test_warm_start_from_multipliers(tiny, tiny_solution):
+    again = to.solve_posture_shift(tiny, tiny_solution)          # primal + dual warm start at the optimum
+    assert again.converged and again.iterations <= 3
+    assert again.objective == pytest.approx(tiny_solution.objective, rel=1e-6)
+    lam_g, lam_x = to.map_multipliers(tiny_solution, tiny)        # onto the same mesh: unchanged
+    np.testing.assert_allclose(lam_x, tiny_solution.multipliers["x"].ravel(order="F"), atol=1e-12)
+    fine = tiny.halved()
+    lam_g, lam_x = to.map_multipliers(tiny_solution, fine)
+    nlp = to._nlp_for(fine, "exact", to.IPOPT_DEFAULTS)
+    assert lam_g.shape == (nlp.n_constraints,) and lam_x.shape == (nlp.nx_total,)
+    cold = to.solve_posture_shift(fine, tiny_solution, warm_start=False)
+    warm = to.solve_posture_shift(fine, tiny_solution)
+    assert cold.converged and warm.converged
+    assert warm.objective == pytest.approx(cold.objective, rel=1e-3)
+
+
+def test_mirror_image_solves_the_mirrored_shift(tiny, human, human_neutral):
+    c0 = tiny.com_start[:2]
+    ends = {}
+    for side, dy in (("left", 0.01), ("right", -0.01)):
+        r = to.solve_static_hold(tiny, human_neutral.z, c0 + np.array([0.0, dy]))
+        assert r["converged"]
+        ends[side] = np.array(r["z"])
+    left = tiny.with_(z_end=ends["left"], label="tiny left")
+    right = tiny.with_(z_end=ends["right"], label="tiny right")
+    sol = to.solve_posture_shift(left)
+    assert sol.converged
+    mirrored = to.mirror_solution(right, sol)         # raises unless every constraint of `right` holds
+    assert mirrored.converged and mirrored.iterations == 0
+    assert mirrored.max_constraint_violation <= 1e-6
+    np.testing.assert_allclose(mirrored.com[:, 1] - mirrored.com[0, 1], -(sol.com[:, 1] - sol.com[0, 1]), atol=1e-9)
+    assert mirrored.mean_effort_N == pytest.approx(sol.mean_effort_N, rel=1e-9)
+    # a solve of the right shift finds the same optimum
+    direct = to.solve_posture_shift(right)
+    assert direct.objective == pytest.approx(mirrored.objective, rel=1e-3)
+    with pytest.raises(to.TrajOptError, match="not a solution"):
+        to.mirror_solution(left, sol)                  # the mirror image does not solve the original shift
+
+
 def test_objective_by_interval_sums_to_the_objective(tiny, tiny_solution):
     c = to.objective_by_interval(tiny, tiny_solution)
     assert c.shape == (4,) and np.all(c >= 0)
@@ -159,6 +198,8 @@ def test_solution_round_trip(tmp_path, tiny_solution):
     back = to.PostureShiftSolution.load(path)
     assert back.status == tiny_solution.status and back.converged == tiny_solution.converged
     np.testing.assert_array_equal(back.shoulder_forces, tiny_solution.shoulder_forces)
+    np.testing.assert_array_equal(back.multipliers["x"], tiny_solution.multipliers["x"])
+    assert set(back.multipliers["g"]) == set(tiny_solution.multipliers["g"])
     (tmp_path / "bad.json").write_text('{"schema": "other"}')
     with pytest.raises(to.TrajOptError, match="schema"):
         to.PostureShiftSolution.load(tmp_path / "bad.json")
