@@ -10,11 +10,13 @@ protocol stage), ANN acceleration feedback (seed 000's controller in the same pr
 upper-limb gains) and the dynamic activation map fitted here -- as "percent of the possible
 reduction achieved" = 100 (E_UL alone - E) / (E_UL alone - E_optimal).
 
-Every ramp is refined adaptively until halving every interval changes its optimum by less than
-``mesh_threshold`` (:func:`posturemap.trajopt.refine_mesh`), or the refinement budget ends -- the
-result says which.  The shifts are solved in parallel on the same local/Dask executor as the grid;
-each ramp's solution is kept under ``<subject>/trajopt/<endpoints>/`` and reused when its problem has
-not changed, so an interrupted run resumes.
+Every ramp gets a mesh check -- solved again with every interval halved, warm-started -- and, with
+``refine_rounds`` > 0, adaptive refinement until halving changes its optimum by less than
+``mesh_threshold`` (:func:`posturemap.trajopt.refine_mesh`) or the rounds run out; the result says
+which, for each ramp and for the protocol's optimum.  The ramps are solved in parallel on the same
+local/Dask executor as the grid; the right-side shifts are the left-side ones mirrored (verified on
+their own NLP, else solved).  Each ramp's solution is kept under ``<subject>/trajopt/<endpoints>/``
+and reused when its problem has not changed, so an interrupted run resumes.
 
 Reads ``postures.json``, ``protocol_summary.json``, ``simulations/posture_follower_*.npz`` (initial
 guesses) and, when present, ``seed000_posture_shift.json``; writes ``lower_bound[_<endpoints>].json``
