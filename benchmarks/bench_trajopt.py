@@ -62,10 +62,11 @@ def main(argv=None):
     else:
         guess = to.quasi_static_guess(problem)
     print(f"initial guess ({guess['source']}): {time.perf_counter() - t:.2f} s")
-    rows = []
+    rows, solutions = [], {}
     for hessian in a.hessian:
         c, w = time.process_time(), time.perf_counter()
-        sol = to.solve_posture_shift(problem, guess, hessian=hessian, ipopt_options={"max_iter": a.max_iter})
+        sol = solutions[hessian] = to.solve_posture_shift(problem, guess, hessian=hessian,
+                                                          ipopt_options={"max_iter": a.max_iter})
         wall, cpu = time.perf_counter() - w, time.process_time() - c
         rows.append({"hessian": hessian, "variables": sol.n_variables, "constraints": sol.n_constraints,
                      "iterations": sol.iterations, "build_s": round(sol.build_time_s, 2),
@@ -77,7 +78,7 @@ def main(argv=None):
         print(json.dumps(rows[-1]))
     print("target: one 6-s ramp solved in <= 60 s (build + solve, wall clock)")
     if a.mesh_check:
-        first = to.solve_posture_shift(problem, guess, ipopt_options={"max_iter": a.max_iter})
+        first = solutions.get("exact") or to.solve_posture_shift(problem, guess, ipopt_options={"max_iter": a.max_iter})
         fine = problem.halved()
         timed = {}
         for label, warm in (("cold (primal only)", False), ("warm (primal + dual)", True)):

@@ -393,8 +393,8 @@ def run_lower_bound_stage(subject_dir, settings: LowerBoundSettings = LowerBound
 
     ramp_checks = [m["passed"] for rec in per_target.values() for m in rec["mesh"].values()]
     if ramp_checks and not all(ramp_checks):
-        worst = max((m["rounds"][-1]["relative_change_objective"], f"{t} {n}") for t, rec in per_target.items()
-                    for n, m in rec["mesh"].items())
+        worst = max(((m["rounds"][-1]["relative_change_objective"], f"{t} {n}") for t, rec in per_target.items()
+                     for n, m in rec["mesh"].items()), key=lambda w: w[0])
         notes.append(f"ramps alone: the mesh check passes for {sum(ramp_checks)} of {len(ramp_checks)} (largest change "
                      f"of a ramp's objective on halving: {100 * worst[0]:.1f} %, {worst[1]})")
     for t, rec in per_target.items():
