@@ -278,8 +278,7 @@ def run_gain_search_stage(subject_dir: Path, settings: GainSearchSettings = Gain
     subject_dir = Path(subject_dir)
     spec = spec or spec_from_artifacts(subject_dir)
     files = [Path(p) for p in (spec.joint_map_path, spec.activation_map_path) if p]
-    key = input_hash(SCHEMA, 1, dataclasses.asdict(spec) | {"config": spec.config.to_dict()},
-                     [f.read_text() for f in files], dataclasses.asdict(settings))
+    key = input_hash(SCHEMA, 2, spec.identity(), [f.read_text() for f in files], dataclasses.asdict(settings))
     path = subject_dir / "gains.json"
     if path.exists():
         old = read_json(path)

@@ -207,6 +207,14 @@ class ProtocolSpec:
     n_filter: float = 10.0
     shoulder_knots: int = 9
 
+    def identity(self) -> dict:
+        """What a cache key needs: every field but the map files' paths (their contents are hashed instead),
+        so a results folder can move or be cloned elsewhere and keep its caches."""
+        d = dataclasses.asdict(self)
+        for name in ("joint_map_path", "activation_map_path"):
+            d.pop(name)
+        return d | {"config": self.config.to_dict()}
+
     def __post_init__(self):
         if abs(self.config.duration - self.timing.duration) > 1e-9:
             raise ValueError(f"simulation duration {self.config.duration} s differs from the protocol's "
@@ -374,8 +382,7 @@ def run_protocol_stage(subject_dir: Path, gains: UpperLimbGains | None = None, *
     spec = spec or spec_from_artifacts(subject_dir)
     gains = gains or UpperLimbGains.paper()
     files = [Path(p) for p in (spec.joint_map_path, spec.activation_map_path) if p]
-    key = input_hash(SUMMARY_SCHEMA, 1, dataclasses.asdict(spec) | {"config": spec.config.to_dict()},
-                     [f.read_text() for f in files], gains.to_dict())
+    key = input_hash(SUMMARY_SCHEMA, 2, spec.identity(), [f.read_text() for f in files], gains.to_dict())
     out = subject_dir / "simulations"
     path = subject_dir / "protocol_summary.json"
     if path.exists():

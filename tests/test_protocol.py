@@ -162,3 +162,15 @@ def test_protocol_runs_all_conditions_and_summarises(spec, tmp_path):
 def test_spec_from_artifacts_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="missing"):
         spec_from_artifacts(tmp_path)
+
+
+def test_cache_identity_ignores_where_the_maps_live():
+    from posturemap.protocol import ProtocolSpec
+    a = ProtocolSpec(joint_map_path="/here/joint_angle_map.json", activation_map_path="/here/activation_map.json",
+                     baseline_activations=(0.1,) * 16)
+    b = ProtocolSpec(joint_map_path="/else/joint_angle_map.json", activation_map_path="/else/activation_map.json",
+                     baseline_activations=(0.1,) * 16)
+    assert a.identity() == b.identity() and "joint_map_path" not in a.identity()
+    c = ProtocolSpec(joint_map_path="/here/joint_angle_map.json", activation_map_path="/here/activation_map.json",
+                     baseline_activations=(0.2,) * 16)
+    assert c.identity() != a.identity()
