@@ -68,6 +68,12 @@ SCHEMA = {
         "replay": (bool, None, None, "", True, "replay the forward up-ramp in the simulator's dynamics"),
         "dynamic_map": (bool, None, None, "", True, "fit and simulate the dynamic activation map"),
         "mirror": (bool, None, None, "", True, "right-side shifts as verified mirror images of the left-side ones"),
+        "com_tracking": (str, None, None, "", "ramp", "CoM within 5 mm of the ramp at every node (ramp) or only at its "
+                         "ends (endpoints)"),
+        "excitation_weight": (float, 0.0, 100.0, "N", 0.1, "objective weight of mean sum e^2 (mean UL effort: 1)"),
+        "activation_weight": (float, 0.0, 100.0, "N", 0.0, "objective weight of mean sum a^2"),
+        "acceleration_weight": (float, 0.0, 100.0, "N s^4", 1e-3, "objective weight of mean |dv/dt|^2"),
+        "force_rate_weight": (float, 0.0, 100.0, "s^2/N", 1e-3, "objective weight of mean |dF/dt|^2"),
     },
 }
 

@@ -59,6 +59,11 @@ class LowerBoundSettings:
     replay: bool = True
     dynamic_map: bool = True
     mirror: bool = True          # right-side shifts as verified mirror images of the left-side ones
+    com_tracking: str = "ramp"   # or "endpoints": the CoM only at the ramp's ends
+    excitation_weight: float = 0.1      # objective weights beside the mean UL effort's 1 (posturemap.trajopt.TrajOptWeights)
+    activation_weight: float = 0.0
+    acceleration_weight: float = 1e-3
+    force_rate_weight: float = 1e-3
 
     def __post_init__(self):
         if not (isinstance(self.intervals, int) and 4 <= self.intervals <= 400):
@@ -76,6 +81,16 @@ class LowerBoundSettings:
             raise ValueError(f"mesh_threshold must be a fraction in (0, 1), got {self.mesh_threshold!r}")
         if self.max_intervals < self.intervals:
             raise ValueError(f"max_intervals ({self.max_intervals}) must be >= intervals ({self.intervals})")
+        if self.com_tracking not in ("ramp", "endpoints"):
+            raise ValueError(f"com_tracking must be 'ramp' or 'endpoints', got {self.com_tracking!r}")
+        try:
+            self.weights()
+        except to.TrajOptError as exc:
+            raise ValueError(str(exc)) from None
+
+    def weights(self) -> to.TrajOptWeights:
+        return to.TrajOptWeights(effort=1.0, excitation=self.excitation_weight, activation=self.activation_weight,
+                                 acceleration=self.acceleration_weight, force_rate=self.force_rate_weight)
 
     @property
     def suffix(self) -> str:
@@ -88,7 +103,10 @@ class LowerBoundSettings:
         return cls(intervals=section["intervals"], endpoints=section["endpoints"], targets=targets,
                    mesh_check=section["mesh_check"], refine_rounds=section["refine_rounds"],
                    mesh_threshold=section["mesh_threshold"], max_intervals=section["max_intervals"],
-                   replay=section["replay"], dynamic_map=section["dynamic_map"], mirror=section["mirror"])
+                   replay=section["replay"], dynamic_map=section["dynamic_map"], mirror=section["mirror"],
+                   com_tracking=section["com_tracking"], excitation_weight=section["excitation_weight"],
+                   activation_weight=section["activation_weight"], acceleration_weight=section["acceleration_weight"],
+                   force_rate_weight=section["force_rate_weight"])
 
 
 # --- one shift (a worker task) ------------------------------------------------------------------------
@@ -98,7 +116,8 @@ class _Shifts:
 
     _cache: dict = {}
 
-    def __init__(self, subject_dir: Path, endpoints: str):
+    def __init__(self, subject_dir: Path, endpoints: str, com_tracking: str = "ramp",
+                 weights: to.TrajOptWeights = to.TrajOptWeights()):
         from .activation import seed002_muscles
         from .grid import load_grid
         from .model import human_model
@@ -114,7 +133,8 @@ class _Shifts:
                                         window=tuple(s["config"]["effort_window"]))
         self.offsets = {t: np.asarray(s["targets"][t], dtype=float) for t in TARGETS}
         self.template = to.PostureShiftProblem(self.model, self.muscles, self.neutral_z, self.neutral_z, self.neutral_z,
-                                               duration=self.timing.ramp)
+                                               duration=self.timing.ramp, com_tracking=com_tracking,
+                                               weights=weights)
         self.endpoints = endpoints
         self.c0 = self.model.com(self.neutral_z)[:2]
         self.z0 = to.shift_endpoint(self.template, self.c0, self.neutral_z, endpoints)
@@ -122,11 +142,12 @@ class _Shifts:
         self._ends: dict = {}
 
     @classmethod
-    def get(cls, subject_dir, endpoints: str) -> "_Shifts":
-        key = (str(Path(subject_dir).resolve()), endpoints)
+    def get(cls, subject_dir, settings: LowerBoundSettings) -> "_Shifts":
+        w = settings.weights()
+        key = (str(Path(subject_dir).resolve()), settings.endpoints, settings.com_tracking, dataclasses.astuple(w))
         if key not in cls._cache:
             cls._cache.clear()
-            cls._cache[key] = cls(Path(subject_dir), endpoints)
+            cls._cache[key] = cls(Path(subject_dir), settings.endpoints, settings.com_tracking, w)
         return cls._cache[key]
 
     def end(self, target: str):
@@ -198,7 +219,7 @@ def solve_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, name
     """Worker entry point: one ramp (``name`` "up" or "back") of a target's shift on the first mesh, from the
     posture follower's run of the same shift (cached as ``<target>_<name>_N<intervals>.json``)."""
     t0 = time.perf_counter()
-    sh = _Shifts.get(subject_dir, settings.endpoints)
+    sh = _Shifts.get(subject_dir, settings)
     out = Path(subject_dir) / "trajopt" / settings.endpoints
     out.mkdir(parents=True, exist_ok=True)
     problem = _ramp_problem(sh, target, name, settings.intervals)
@@ -215,7 +236,7 @@ def refine_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, nam
     warm-started from the first-mesh solution.  Cached as ``<target>_<name>_N<intervals>_mesh.json`` (+
     ``.solution.json``, ``.check.json``: the final mesh's optimum and its halving)."""
     t0 = time.perf_counter()
-    sh = _Shifts.get(subject_dir, settings.endpoints)
+    sh = _Shifts.get(subject_dir, settings)
     out = Path(subject_dir) / "trajopt" / settings.endpoints
     problem = _ramp_problem(sh, target, name, settings.intervals)
     first = to.PostureShiftSolution.load(out / f"{target}_{name}_N{settings.intervals}.json")
@@ -316,7 +337,7 @@ def run_lower_bound_stage(subject_dir, settings: LowerBoundSettings = LowerBound
         if old.get("key") == key:
             return old
     t0 = time.perf_counter()
-    sh = _Shifts.get(subject_dir, settings.endpoints)
+    sh = _Shifts.get(subject_dir, settings)
     summary, notes = sh.summary, []
     mirrored = ({t: MIRRORS[t] for t in settings.targets if MIRRORS.get(t) in settings.targets}
                 if settings.mirror and sh.model.has_mirror else {})
@@ -335,62 +356,82 @@ def run_lower_bound_stage(subject_dir, settings: LowerBoundSettings = LowerBound
             mesh.update(m2)
     per_target, solutions = {}, {}
     for t in settings.targets:
-        z1, hold1 = sh.end(t)
-        sols = {n: to.PostureShiftSolution.load(first[(t, n)]["file"]) for n in ("up", "back")}
-        rec = {"target": t, "offset_m": sh.offsets[t].tolist(),
-               "hold_start": {k: sh.hold0[k] for k in ("status", "converged", "mean_effort_N", "z")},
-               "hold_target": {k: hold1[k] for k in ("status", "converged", "mean_effort_N", "z")},
-               "bound_first_mesh": to.protocol_lower_bound(sols["up"], sols["back"], sh.hold0, hold1, sh.timing),
-               "log": [line for n in ("up", "back") for line in first[(t, n)]["log"] + mesh.get((t, n), {}).get("log", [])],
-               "mesh": {}, "files": {n: first[(t, n)]["file"] for n in ("up", "back")},
-               "mirror_of": first[(t, "up")].get("mirror_of")}
-        final, check = dict(sols), dict(sols)
-        for n in ("up", "back"):
-            m = mesh.get((t, n))
-            if m is None:
-                continue
-            rec["mesh"][n] = {k: m[k] for k in ("passed", "stopped", "rounds", "n_intervals", "files", "wall_time_s",
-                                                "mirror_of") if k in m}
-            final[n] = to.PostureShiftSolution.load(m["files"]["solution"])
-            check[n] = to.PostureShiftSolution.load(m["files"]["check"])
-            rec["files"][n] = m["files"]["solution"]
-        rec["bound"] = to.protocol_lower_bound(final["up"], final["back"], sh.hold0, hold1, sh.timing)
-        if rec["mesh"]:
-            halved = to.protocol_lower_bound(check["up"], check["back"], sh.hold0, hold1, sh.timing)
-            e, e2 = rec["bound"]["mean_effort_N"], halved["mean_effort_N"]
-            rec["protocol_mesh_check"] = {"mean_effort_N": [e, e2], "change_N": abs(e - e2),
-                                          "relative_change": abs(e - e2) / max(abs(e2), 1e-12),
-                                          "passed": bool(abs(e - e2) < settings.mesh_threshold * abs(e2)
-                                                         and rec["bound"]["converged"] and halved["converged"])}
-        for n in ("up", "back"):
-            rec[n] = final[n].summary()
-            rec[n]["n_intervals"] = int(final[n].t.size - 1)
-        per_target[t] = rec
-        solutions[t] = final
+        per_target[t], solutions[t] = _compose_target(sh, settings, t, first, mesh)
     efforts = {c: dict(v) for c, v in summary["efforts_N"].items()}
     tracking = {c: dict(v) for c, v in summary.get("tracking_rms_m", {}).items()}
     ann, ann_tracking = _ann_efforts(subject_dir, summary, notes)
     efforts.update(ann)
     tracking.update(ann_tracking)
-
-    replay = None
-    if settings.replay and "forward" in solutions:
-        from .upper_limb import UpperLimbGains
-        sol = solutions["forward"]["up"]
-        prob = _problem_of(sh, sol)
-        r = to.replay_open_loop(prob, sol, compile=None, feedback_gains=UpperLimbGains.from_dict(summary["gains"]))
-        replay = {k: r[k] for k in ("dt_s", "integrator", "dynamics", "local_max_joint_gap_rad", "local_max_com_gap_m",
-                                    "local_rms_com_gap_m", "local_max_activation_gap", "local_com_gap_m")}
-        replay["open_loop"] = {k: r["open_loop"][k] for k in ("time_to_divergence_s", "com_gap_m")}
-        replay["stabilised"] = {k: r["stabilised"][k] for k in ("max_com_gap_m", "final_com_gap_m", "mean_extra_effort_N",
-                                                                "com_gap_m")}
-        replay["optimal_mean_effort_N"] = sol.mean_effort_N
-        replay["n_intervals"] = int(sol.t.size - 1)
-
+    replay = _replay_forward(sh, solutions["forward"]["up"]) if settings.replay and "forward" in solutions else None
     dmap_rec = None
     if settings.dynamic_map:
         dmap_rec = _dynamic_map(sh, subject_dir, settings, solutions, per_target, efforts, tracking, notes)
+    notes += _mesh_notes(per_target, efforts, settings)
+    report = {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "key": key, "settings": dataclasses.asdict(settings),
+              "timing": dataclasses.asdict(sh.timing), "weights": dataclasses.asdict(sh.template.weights),
+              "com_tolerance_m": sh.template.com_tolerance, "targets": per_target, "controller_efforts_N": efforts,
+              "tracking_rms_m": tracking, "replay_forward_up": replay, "dynamic_activation_map": dmap_rec,
+              "percent_of_possible": percent_of_possible(efforts, {t: r["bound"]["mean_effort_N"]
+                                                                   for t, r in per_target.items()}),
+              "notes": notes, "wall_time_s": time.perf_counter() - t0}
+    atomic_write_json(path, report)
+    return report
 
+
+def _compose_target(sh: "_Shifts", settings: LowerBoundSettings, t: str, first: dict, mesh: dict) -> tuple[dict, dict]:
+    """One target's record: holds, the protocol bound on the first mesh and on the final mesh, the mesh check of
+    the protocol's optimum (with every ramp's check solution), the ramps' summaries; and its final solutions."""
+    z1, hold1 = sh.end(t)
+    sols = {n: to.PostureShiftSolution.load(first[(t, n)]["file"]) for n in ("up", "back")}
+    rec = {"target": t, "offset_m": sh.offsets[t].tolist(),
+           "hold_start": {k: sh.hold0[k] for k in ("status", "converged", "mean_effort_N", "z")},
+           "hold_target": {k: hold1[k] for k in ("status", "converged", "mean_effort_N", "z")},
+           "bound_first_mesh": to.protocol_lower_bound(sols["up"], sols["back"], sh.hold0, hold1, sh.timing),
+           "log": [line for n in ("up", "back") for line in first[(t, n)]["log"] + mesh.get((t, n), {}).get("log", [])],
+           "mesh": {}, "files": {n: first[(t, n)]["file"] for n in ("up", "back")},
+           "mirror_of": first[(t, "up")].get("mirror_of")}
+    final, check = dict(sols), dict(sols)
+    for n in ("up", "back"):
+        m = mesh.get((t, n))
+        if m is None:
+            continue
+        rec["mesh"][n] = {k: m[k] for k in ("passed", "stopped", "rounds", "n_intervals", "files", "wall_time_s",
+                                            "mirror_of") if k in m}
+        final[n] = to.PostureShiftSolution.load(m["files"]["solution"])
+        check[n] = to.PostureShiftSolution.load(m["files"]["check"])
+        rec["files"][n] = m["files"]["solution"]
+    rec["bound"] = to.protocol_lower_bound(final["up"], final["back"], sh.hold0, hold1, sh.timing)
+    if rec["mesh"]:
+        halved = to.protocol_lower_bound(check["up"], check["back"], sh.hold0, hold1, sh.timing)
+        e, e2 = rec["bound"]["mean_effort_N"], halved["mean_effort_N"]
+        rec["protocol_mesh_check"] = {"mean_effort_N": [e, e2], "change_N": abs(e - e2),
+                                      "relative_change": abs(e - e2) / max(abs(e2), 1e-12),
+                                      "passed": bool(abs(e - e2) < settings.mesh_threshold * abs(e2)
+                                                     and rec["bound"]["converged"] and halved["converged"])}
+    for n in ("up", "back"):
+        rec[n] = final[n].summary()
+        rec[n]["n_intervals"] = int(final[n].t.size - 1)
+    return rec, final
+
+
+def _replay_forward(sh: "_Shifts", sol: to.PostureShiftSolution) -> dict:
+    """The forward up-ramp replayed in the simulator's dynamics (interval by interval, open loop, with the UL PD)."""
+    from .upper_limb import UpperLimbGains
+    r = to.replay_open_loop(_problem_of(sh, sol), sol, compile=None,
+                            feedback_gains=UpperLimbGains.from_dict(sh.summary["gains"]))
+    replay = {k: r[k] for k in ("dt_s", "integrator", "dynamics", "local_max_joint_gap_rad", "local_max_com_gap_m",
+                                "local_rms_com_gap_m", "local_max_activation_gap", "local_com_gap_m")}
+    replay["open_loop"] = {k: r["open_loop"][k] for k in ("time_to_divergence_s", "com_gap_m")}
+    replay["stabilised"] = {k: r["stabilised"][k] for k in ("max_com_gap_m", "final_com_gap_m", "mean_extra_effort_N",
+                                                            "com_gap_m")}
+    replay["optimal_mean_effort_N"] = sol.mean_effort_N
+    replay["n_intervals"] = int(sol.t.size - 1)
+    return replay
+
+
+def _mesh_notes(per_target: dict, efforts: dict, settings: LowerBoundSettings) -> list:
+    """Notes on what did not pass or converge; adds each protocol check's effect on the percents of the possible."""
+    notes = []
     ramp_checks = [m["passed"] for rec in per_target.values() for m in rec["mesh"].values()]
     if ramp_checks and not all(ramp_checks):
         worst = max(((m["rounds"][-1]["relative_change_objective"], f"{t} {n}") for t, rec in per_target.items()
@@ -420,15 +461,7 @@ def run_lower_bound_stage(subject_dir, settings: LowerBoundSettings = LowerBound
         for n in ("up", "back"):
             if not rec[n]["converged"]:
                 notes.append(f"{t} {n}-ramp: NOT CONVERGED ({rec[n]['status']})")
-    report = {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "key": key, "settings": dataclasses.asdict(settings),
-              "timing": dataclasses.asdict(sh.timing), "weights": dataclasses.asdict(sh.template.weights),
-              "com_tolerance_m": sh.template.com_tolerance, "targets": per_target, "controller_efforts_N": efforts,
-              "tracking_rms_m": tracking, "replay_forward_up": replay, "dynamic_activation_map": dmap_rec,
-              "percent_of_possible": percent_of_possible(efforts, {t: r["bound"]["mean_effort_N"]
-                                                                   for t, r in per_target.items()}),
-              "notes": notes, "wall_time_s": time.perf_counter() - t0}
-    atomic_write_json(path, report)
-    return report
+    return notes
 
 
 def _solve_ramps(subject_dir, settings, targets, scheduler, workers) -> tuple[dict, dict]:

@@ -1021,6 +1021,9 @@ def map_multipliers(source: PostureShiftSolution, problem: PostureShiftProblem, 
     ts, tt = np.asarray(source.t, dtype=float), problem.times
     if abs(ts[-1] - tt[-1]) > 1e-9:
         raise TrajOptError("the source solution has another horizon")
+    if set(m["g"]) != set(nlp.g_blocks):
+        raise TrajOptError(f"the source's constraints {sorted(m['g'])} are not the problem's {sorted(nlp.g_blocks)} "
+                           "(another CoM tracking or rest condition): solve with warm_start=False")
     qs, qt = _quadrature(ts), _quadrature(tt)
 
     def density_map(arr, s_cols, t_cols):
@@ -1143,6 +1146,7 @@ def mirror_solution(problem: PostureShiftProblem, solution: PostureShiftSolution
                            f"violation {viol:.2e}, objective {f:.6g} vs {solution.objective:.6g}")
     out = _make_solution(problem, nlp, x, solution.status, solution.success, viol, 0, 0.0, f, solution.hessian)
     out.converged = bool(solution.converged and viol <= 1e-6)
+    out.build_time_s = 0.0          # nothing was built or solved for it (and the file stays the same run to run)
     out.problem = dict(out.problem, mirror_of=solution.problem.get("label", ""))
     return out
 

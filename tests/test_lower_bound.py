@@ -21,12 +21,15 @@ def test_settings_from_the_shipped_study():
     s2 = LowerBoundSettings.from_config(load_config("audu2014", {"trajopt": {"targets": "forward, left",
                                                                              "endpoints": "posture-optimisation"}})["trajopt"])
     assert s2.targets == ("forward", "left") and s2.suffix == "_posture-optimisation"
+    w = s.weights()
+    assert (w.effort, w.excitation, w.acceleration, w.force_rate) == (1.0, 0.1, 1e-3, 1e-3)
 
 
 @pytest.mark.parametrize("kw, msg", [({"intervals": 2}, "intervals"), ({"endpoints": "grid"}, "endpoints"),
                                      ({"targets": ("up",)}, "targets"), ({"targets": ()}, "targets"),
                                      ({"refine_rounds": -1}, "refine_rounds"), ({"mesh_threshold": 0.0}, "mesh_threshold"),
-                                     ({"max_intervals": 10}, "max_intervals")])
+                                     ({"max_intervals": 10}, "max_intervals"), ({"com_tracking": "x"}, "com_tracking"),
+                                     ({"excitation_weight": -1.0}, "excitation")])
 def test_bad_settings_are_named(kw, msg):
     with pytest.raises(ValueError, match=msg):
         LowerBoundSettings(**kw)

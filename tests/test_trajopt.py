@@ -121,6 +121,8 @@ def test_warm_start_from_multipliers(tiny, tiny_solution):
     warm = to.solve_posture_shift(fine, tiny_solution)
     assert cold.converged and warm.converged
     assert warm.objective == pytest.approx(cold.objective, rel=1e-3)
+    with pytest.raises(to.TrajOptError, match="warm_start=False"):
+        to.map_multipliers(tiny_solution, tiny.with_(com_tracking="endpoints"))
 
 
 def test_mirror_image_solves_the_mirrored_shift(tiny, human, human_neutral):
