@@ -59,7 +59,7 @@ class ShiftTiming:
     stabilise_end: float = 5.0
 
     def __post_init__(self):
-        for f in dataclasses.fields(self):
+        for f in dataclasses.fields(ShiftTiming):      # the durations (a subclass may add other fields)
             v = getattr(self, f.name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{f.name} must be >= 0 s, got {v}")

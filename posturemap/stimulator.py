@@ -62,6 +62,7 @@ decodes, rejects bad magic/version/length/CRC and counts sequence gaps.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 import enum
 import ipaddress
@@ -311,14 +312,15 @@ def table_for_subject(subject) -> ChannelTable:
 
 # --- sinks --------------------------------------------------------------------------------------
 
-class Sink:
+class Sink(abc.ABC):
     """Receives every frame: ``start(channel_names)`` once, ``write(frame)``, ``close()``."""
 
     def start(self, channel_names) -> None:
         self.channel_names = tuple(channel_names)
 
+    @abc.abstractmethod
     def write(self, frame: Frame) -> None:
-        raise NotImplementedError
+        """Take one frame (a sink defines where it goes)."""
 
     def close(self) -> None:
         pass

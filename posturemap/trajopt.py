@@ -95,6 +95,7 @@ from .controllers import UPDATE_PERIOD, Controller, Observation
 from .dynamics_sym import DynamicsFunctions
 from .model import StandingModel
 from .postures import _rotation_error
+from .protocol import ShiftTiming
 from .subject import GRAVITY
 
 SCHEMA = "posturemap.trajopt_solution"
@@ -516,10 +517,7 @@ class _ShiftNLP:
             add("end_acceleration", ca.mtimes(p_Pv1, W[0:nv, N]), 0.0, 0.0)
             add("start_activation", X[nz + nv:, 0] - U[0:nm, 0], 0.0, 0.0)
             add("end_activation", X[nz + nv:, N] - U[0:nm, N], 0.0, 0.0)
-        quad = np.zeros(n1)                                 # trapezoid weights of a mean over the horizon
-        quad[:-1] += 0.5 * h
-        quad[1:] += 0.5 * h
-        quad = quad / problem.horizon
+        quad = _quadrature(problem.times) / problem.horizon     # trapezoid weights of a mean over the horizon
         wts = problem.weights
         self.mean_effort_expr = ca.mtimes(effort, ca.DM(quad))
         dF = FORCE_SCALE * (U[nm:, 1:] - U[nm:, :-1])
@@ -1157,24 +1155,19 @@ def mesh_convergence(problem: PostureShiftProblem, coarse: PostureShiftSolution 
                      threshold: float = 0.01, **solve_kw) -> dict:
     """Solve on the problem's mesh and on one with half the interval; report the optimum's change.
 
-    The fine problem starts from the coarse optimum interpolated.  ``passed``: both converged and
-    the objective and the mean effort each changed by less than ``threshold`` (relative).
+    The fine problem starts from the coarse optimum.  ``passed``: both converged and the objective and
+    the mean effort each changed by less than ``threshold`` (relative).  The first round of
+    :func:`refine_mesh`, without refinement.
     """
-    coarse = coarse if coarse is not None else solve_posture_shift(problem, **solve_kw)
-    fine_problem = problem.halved()
-    fine = solve_posture_shift(fine_problem, coarse, **solve_kw)
+    r = refine_mesh(problem, coarse=coarse, threshold=threshold, max_rounds=0, **solve_kw)
+    rnd = r["rounds"][0]
+    return {**{k: rnd[k] for k in ("n_intervals", "objective", "mean_effort_N", "relative_change_objective",
+                                   "relative_change_effort", "converged", "passed", "solve_time_s")},
+            "threshold": threshold, "coarse": r["solution"], "fine": r["check"]}
 
-    def rel(a, b):
-        return abs(a - b) / max(abs(b), 1e-12)
 
-    d_obj = rel(coarse.objective, fine.objective)
-    d_eff = rel(coarse.mean_effort_N, fine.mean_effort_N)
-    return {"n_intervals": [int(problem.n_intervals), int(fine_problem.n_intervals)],
-            "objective": [coarse.objective, fine.objective], "mean_effort_N": [coarse.mean_effort_N, fine.mean_effort_N],
-            "relative_change_objective": d_obj, "relative_change_effort": d_eff, "threshold": threshold,
-            "converged": [coarse.converged, fine.converged],
-            "passed": bool(coarse.converged and fine.converged and d_obj < threshold and d_eff < threshold),
-            "solve_time_s": [coarse.solve_time_s, fine.solve_time_s], "coarse": coarse, "fine": fine}
+def _relative_change(a, b) -> float:
+    return abs(a - b) / max(abs(b), 1e-12)
 
 
 def objective_by_interval(problem: PostureShiftProblem, solution: PostureShiftSolution) -> np.ndarray:
@@ -1216,15 +1209,13 @@ def refine_mesh(problem: PostureShiftProblem, initial_guess=None, *, threshold: 
     if not (isinstance(max_rounds, int) and max_rounds >= 0):
         raise TrajOptError(f"max_rounds must be an integer >= 0, got {max_rounds!r}")
 
-    def rel(a, b):
-        return abs(a - b) / max(abs(b), 1e-12)
-
     rounds, reason = [], "max_rounds"
     coarse = coarse if coarse is not None else solve_posture_shift(problem, initial_guess, **solve_kw)
     while True:
         fine_problem = problem.halved()
         fine = solve_posture_shift(fine_problem, coarse, **solve_kw)
-        d_obj, d_eff = rel(coarse.objective, fine.objective), rel(coarse.mean_effort_N, fine.mean_effort_N)
+        d_obj = _relative_change(coarse.objective, fine.objective)
+        d_eff = _relative_change(coarse.mean_effort_N, fine.mean_effort_N)
         ok = coarse.converged and fine.converged
         rnd = {"n_intervals": [int(problem.n_intervals), int(fine_problem.n_intervals)],
                "smallest_interval_s": float(problem.interval_lengths.min()),
@@ -1602,19 +1593,10 @@ def shift_endpoint(problem: PostureShiftProblem, com_target, z_guess, method: st
 
 
 @dataclasses.dataclass(frozen=True)
-class ProtocolTiming:
-    """Seed 002's shift protocol (s) and its effort window."""
+class ProtocolTiming(ShiftTiming):
+    """Seed 002's shift protocol (s; :class:`posturemap.protocol.ShiftTiming`) and its effort window."""
 
-    stabilise: float = 5.0
-    ramp: float = 6.0
-    dwell: float = 8.0
-    ramp_back: float = 6.0
-    stabilise_end: float = 5.0
     window: tuple = (0.25, 30.0)
-
-    @property
-    def duration(self) -> float:
-        return self.stabilise + self.ramp + self.dwell + self.ramp_back + self.stabilise_end
 
 
 def protocol_lower_bound(up: PostureShiftSolution, down: PostureShiftSolution, hold_start: dict, hold_target: dict,
