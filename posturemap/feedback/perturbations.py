@@ -89,10 +89,15 @@ class LoadedDynamics(ClosedChainDynamics):
 class TickingUpperLimb(UpperLimbPD):
     """Seed 002's PD arms on the ``support`` shoulders only; ticks the loaded dynamics' clock every update."""
 
+    # update() is the PD law times the support mask; the tick only marks the dynamics' step start, which the
+    # simulator's compiled engine does itself (it evaluates the loads and notifies the observers every step)
+    compiled_law = True
+
     def __init__(self, dynamics: LoadedDynamics | None = None, support=("right", "left"), **kwargs):
         super().__init__(**kwargs)
         self.dynamics = dynamics
         self._mask = np.array([[side in support] for side in ("right", "left")], float)
+        self.force_mask = np.repeat(self._mask, 3, axis=1)
         self._k = 0
 
     def reset(self, error0=None) -> None:

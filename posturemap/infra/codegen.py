@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -41,37 +42,63 @@ def compile_function(fun: ca.Function, enable: bool | None = None) -> tuple[ca.F
     warning if compiling fails); True demands compilation (:class:`CodegenError` otherwise);
     False never compiles.  The environment variable ``POSTUREMAP_NO_COMPILE`` disables compilation.
     """
+    funs, ok = compile_functions([fun], enable)
+    return funs[0], ok
+
+
+def _cpu_identity() -> str:
+    """The CPU's model name and feature flags (what ``-march=native`` compiles for)."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return platform.machine() + platform.processor()
+    keep = [ln for ln in lines if ln.startswith(("model name", "flags", "Features", "CPU part"))]
+    return "\n".join(dict.fromkeys(keep)) or platform.machine()
+
+
+def compile_functions(funs, enable: bool | None = None, native: bool = False) -> tuple[list, bool]:
+    """:func:`compile_function` for several functions in one library (shared dependencies compiled once).
+
+    ``native``: compile for this machine's CPU (``-march=native``; measured 25 % faster on the simulator's
+    step); the CPU's identity then enters the hash, so a cache shared with another machine never loads it
+    there.  The library is named after the first function and the hash of the generated source, CasADi's
+    version and the flags."""
+    funs = list(funs)
+    flags = ("-O2", "-march=native") if native else ("-O2",)
     if enable is False or os.environ.get("POSTUREMAP_NO_COMPILE"):
-        return fun, False
+        return funs, False
     compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
+    names = [f.name() for f in funs]
     if compiler is None:
         if enable:
-            raise CodegenError(f"no C compiler found to compile {fun.name()}")
-        return fun, False
+            raise CodegenError(f"no C compiler found to compile {names}")
+        return funs, False
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            name = fun.name()
+            name = names[0]
             cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-            cg.add(fun)
+            for f in funs:
+                cg.add(f)
             cg.generate(tmp + os.sep)
             src = Path(tmp, f"{name}.c").read_text()
-            digest = hashlib.sha256((src + ca.__version__).encode()).hexdigest()[:20]
+            salt = ca.__version__ + " ".join(flags) + (_cpu_identity() if native else "")
+            digest = hashlib.sha256((src + salt).encode()).hexdigest()[:20]
             cache = cache_dir()
             cache.mkdir(parents=True, exist_ok=True)
             so = cache / f"{name}_{digest}.so"
             if not so.exists():
                 out = Path(tmp, "out.so")
-                subprocess.run([compiler, "-O2", "-shared", "-fPIC", str(Path(tmp, f"{name}.c")), "-o", str(out)],
-                               check=True, capture_output=True, timeout=300)
+                subprocess.run([compiler, *flags, "-shared", "-fPIC", str(Path(tmp, f"{name}.c")), "-o", str(out)],
+                               check=True, capture_output=True, timeout=600)
                 tmp_so = cache / f".{so.name}.{os.getpid()}.tmp"
                 shutil.copyfile(out, tmp_so)
                 os.replace(tmp_so, so)
-        return ca.external(name, str(so)), True
+        return [ca.external(n, str(so)) for n in names], True
     except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
         if enable:
-            raise CodegenError(f"compiling {fun.name()} failed: {exc}") from exc
-        warnings.warn(f"posturemap: compiling {fun.name()} failed ({exc}); using CasADi's interpreter (slower)")
-        return fun, False
+            raise CodegenError(f"compiling {names} failed: {exc}") from exc
+        warnings.warn(f"posturemap: compiling {names} failed ({exc}); using CasADi's interpreter (slower)")
+        return funs, False
 
 
-__all__ = ["CodegenError", "cache_dir", "compile_function"]
+__all__ = ["CodegenError", "cache_dir", "compile_function", "compile_functions"]

@@ -217,7 +217,14 @@ class MuscleSet:
         for name in names:
             pts = [kin.point_expr(f, p) for f, p in self.paths[name]]
             lengths.append(sum(ca.norm_2(b - a) for a, b in zip(pts[:-1], pts[1:])))
+        # A path length is invariant under rigid motions of the whole body, so it is evaluated with the
+        # floating base at the origin: the same lengths (to rounding) from an expression about half the
+        # size, which is what the simulator's compiled step evaluates four times per 5-ms step.
         l_expr = ca.vertcat(*lengths)
+        if kin.n_base:
+            zj = kin.z[kin.joint_slice]
+            l_expr = ca.substitute(l_expr, kin.z, ca.vertcat(ca.DM.zeros(kin.n_base), zj))
+        self._length_expr = l_expr
         self.length_function = ca.Function("musculotendon_lengths", [kin.z], [l_expr], ["z"], ["lmt"])
         self.length_jacobian_function = ca.Function("musculotendon_length_jacobian", [kin.z],
                                                     [ca.jacobian(l_expr, kin.z)], ["z"], ["dlmt_dz"])
@@ -334,18 +341,29 @@ class MuscleSet:
         tau[6:6 + len(self.joint_names)] = -jac[:, self._joints].T @ force
         return tau
 
+    def force_expr(self, activation, zdot, max_isometric_force=None):
+        """(musculotendon forces, dl/dz) as CasADi expressions of ``model.kin.z`` (SX), the activation and the
+        coordinate rates ``zdot`` (nz); ``max_isometric_force`` (N, nm; default this set's) may be symbolic.
+
+        The one formula of the forces that :meth:`force_function`, the simulator's compiled step and the
+        trajectory optimisation evaluate (the numpy :meth:`forces` mirrors it term by term)."""
+        dm = ca.DM
+        z = self.model.kin.z
+        lmt = self._length_expr
+        jac = ca.jacobian(lmt, z)
+        along = lmt - dm(self.tendon_slack_length)
+        lm = ca.sqrt(along**2 + dm(self._fiber_width**2))
+        cos_alpha = along / lm
+        vm = ca.mtimes(jac, zdot) * cos_alpha
+        x = lm / dm(self.optimal_fiber_length)
+        v = vm / dm(self.max_contraction_velocity * self.optimal_fiber_length)
+        f0 = dm(self.max_isometric_force) if max_isometric_force is None else max_isometric_force
+        f = f0 * (activation * _fl(x, ca) * _fv(v, ca) + _fpe(x, ca)) * ca.fmax(cos_alpha, 0)
+        return f, jac
+
     def force_function(self) -> ca.Function:
         """CasADi Function (activation, z, zdot) -> musculotendon forces, for NLPs."""
         a = ca.SX.sym("a", self.n)
         zdot = ca.SX.sym("zdot", self.nz)
-        z = self.model.kin.z
-        dm = ca.DM
-        lmt = self.length_function(z)
-        along = lmt - dm(self.tendon_slack_length)
-        lm = ca.sqrt(along**2 + dm(self._fiber_width**2))
-        cos_alpha = along / lm
-        vm = ca.mtimes(self.length_jacobian_function(z), zdot) * cos_alpha
-        x = lm / dm(self.optimal_fiber_length)
-        v = vm / dm(self.max_contraction_velocity * self.optimal_fiber_length)
-        f = dm(self.max_isometric_force) * (a * _fl(x, ca) * _fv(v, ca) + _fpe(x, ca)) * ca.fmax(cos_alpha, 0)
-        return ca.Function("muscle_forces", [a, z, zdot], [f], ["activation", "z", "zdot"], ["force"])
+        f, _ = self.force_expr(a, zdot)
+        return ca.Function("muscle_forces", [a, self.model.kin.z, zdot], [f], ["activation", "z", "zdot"], ["force"])

@@ -62,26 +62,20 @@ def _quaternion_from_rpy(r, p, y):
     return ca.vertcat(x, yy, z, w)   # Pinocchio's coefficient order
 
 
-def body_function(model: StandingModel, muscles, passive: PassiveJoints, theta_ref) -> ca.Function:
-    """(z, v, a, u, f, m) -> (q, zdot, B, tau, adot, F, tau_muscle, tau_passive): all but the rigid-body dynamics.
+def body_expressions(model: StandingModel, muscles, passive: PassiveJoints, theta_ref, v, a, u, fsh, m_torso,
+                     max_isometric_force=None) -> dict:
+    """Every term of the model's ODE except the rigid-body dynamics, as CasADi SX expressions of
+    ``model.kin.z`` and the given symbols (v: nv, a and u: muscles, fsh: 6, m_torso: 1).
 
-    ``f`` = the shoulder forces (right xyz, left xyz; ground frame, N), mapped to the tangent space
-    by the transpose of the shoulders' velocity Jacobian; ``m`` = the walker's moment on the torso
-    about the world y axis (N m), mapped by the transpose of the torso's angular-velocity row
-    (:func:`~posturemap.simulation.walker.torso_angular_y_row`); ``tau`` is the whole generalized force
-    (Pinocchio's tangent space); ``B`` (6 x 6, column-major) maps the base velocity v[:6]
-    (Pinocchio, LOCAL) to d(base z)/dt.
+    The one body the simulator's two engines share (:func:`body_function` for Pinocchio's
+    ``constraintDynamics``, :mod:`posturemap.simulation.compiled_step` for the compiled 5-ms step):
+    keys ``q`` (Pinocchio configuration), ``zdot``, ``B`` (6 x 6), ``tau`` (generalized force),
+    ``adot``, ``F`` (muscle forces), ``tau_muscle``, ``tau_passive``.  ``max_isometric_force``
+    (N, per muscle) may be symbolic; default the muscle set's.
     """
     kin = model.kin
     z = kin.z
     nv = model.model.nv
-    nm = len(muscles.names)
-    v = ca.SX.sym("v", nv)
-    a = ca.SX.sym("a", nm)
-    u = ca.SX.sym("u", nm)
-    fsh = ca.SX.sym("f", 6)
-    m_torso = ca.SX.sym("m", 1)
-    # pose and base kinematics
     q = ca.vertcat(z[0:3], _quaternion_from_rpy(z[3], z[4], z[5]), z[6:])
     R = rpy_to_matrix(z[3:6])
     Rz, Ry = axis_rotation([0, 0, 1], z[5]), axis_rotation([0, 1, 0], z[4])
@@ -100,9 +94,9 @@ def body_function(model: StandingModel, muscles, passive: PassiveJoints, theta_r
         Jv = ca.jacobian(p, z) @ Tinv
         tau_sh += Jv.T @ fsh[3 * i:3 * i + 3]
     tau_sh += (torso_angular_y_row(model) @ Tinv).T @ m_torso
-    # muscles: forces with force-length and force-velocity, moment arms -dl/dq
-    F = muscles.force_function()(a, z, v)
-    J = muscles.length_jacobian_function(z)
+    # muscles: forces with force-length and force-velocity, moment arms -dl/dq (base rates do not change
+    # a path length, so v's base rows may stand in for zdot's)
+    F, J = muscles.force_expr(a, v, max_isometric_force)
     tau_m = -ca.mtimes(J[:, kin.joint_slice].T, F)
     # passive joints
     tau_p = ca.vertcat(*passive.expression(model.joint_names, z[6:], v[6:], np.asarray(theta_ref, float)))
@@ -111,8 +105,26 @@ def body_function(model: StandingModel, muscles, passive: PassiveJoints, theta_r
     factor = 0.5 + 1.5 * a
     f = 0.5 * ca.tanh(mus_mod.ACTIVATION_SMOOTHING * (u - a))
     adot = ((f + 0.5) / (mus_mod.TAU_ACTIVATION * factor) + (0.5 - f) * factor / mus_mod.TAU_DEACTIVATION) * (u - a)
-    return ca.Function("posturemap_body", [z, v, a, u, fsh, m_torso],
-                       [q, zdot, ca.reshape(B, 36, 1), tau, adot, F, tau_m, tau_p],
+    return {"q": q, "zdot": zdot, "B": B, "tau": tau, "adot": adot, "F": F, "tau_muscle": tau_m, "tau_passive": tau_p}
+
+
+def body_function(model: StandingModel, muscles, passive: PassiveJoints, theta_ref) -> ca.Function:
+    """(z, v, a, u, f, m) -> (q, zdot, B, tau, adot, F, tau_muscle, tau_passive): all but the rigid-body dynamics.
+
+    ``f`` = the shoulder forces (right xyz, left xyz; ground frame, N), mapped to the tangent space
+    by the transpose of the shoulders' velocity Jacobian; ``m`` = the walker's moment on the torso
+    about the world y axis (N m), mapped by the transpose of the torso's angular-velocity row
+    (:func:`~posturemap.simulation.walker.torso_angular_y_row`); ``tau`` is the whole generalized force
+    (Pinocchio's tangent space); ``B`` (6 x 6, column-major) maps the base velocity v[:6]
+    (Pinocchio, LOCAL) to d(base z)/dt.  The terms are :func:`body_expressions`'.
+    """
+    nv, nm = model.model.nv, len(muscles.names)
+    v, a, u = ca.SX.sym("v", nv), ca.SX.sym("a", nm), ca.SX.sym("u", nm)
+    fsh, m_torso = ca.SX.sym("f", 6), ca.SX.sym("m", 1)
+    e = body_expressions(model, muscles, passive, theta_ref, v, a, u, fsh, m_torso)
+    return ca.Function("posturemap_body", [model.kin.z, v, a, u, fsh, m_torso],
+                       [e["q"], e["zdot"], ca.reshape(e["B"], 36, 1), e["tau"], e["adot"], e["F"], e["tau_muscle"],
+                        e["tau_passive"]],
                        ["z", "v", "a", "u", "f", "m"], ["q", "zdot", "B", "tau", "adot", "F", "tau_muscle", "tau_passive"])
 
 
@@ -384,5 +396,6 @@ class ClosedChainDynamics:
         return com.copy(), vcom.copy(), sh.reshape(2, 3).copy(), (float(dp.max()), float(np.arcsin(min(1.0, dr.max()))))
 
 
-__all__ = ["ClosedChainDynamics", "ExternalLoad", "PointForce", "StepLog", "StepSample", "body_function",
+__all__ = ["ClosedChainDynamics", "ExternalLoad", "PointForce", "StepLog", "StepSample", "body_expressions",
+           "body_function",
            "kinematics_function"]

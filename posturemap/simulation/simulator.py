@@ -44,9 +44,14 @@ from .dynamics import ClosedChainDynamics
 from ..muscles.passive import PassiveJoints
 from .upper_limb import UpperLimbPD, shoulder_positions, torso_pitch
 from .walker import TorsoSupportPD, WalkerSupport
+from .compiled_run import run_compiled, select_engine
+from .run_record import RunPlan, failure_at, new_record
 
 SCHEMA = "posturemap.simulation"
 SCHEMA_VERSION = 2          # 2: + torso_pitch, torso_pitch_command, torso_moments (version 1 still loads)
+
+
+ENGINES = ("auto", "compiled", "pinocchio")
 
 
 class SimulationError(RuntimeError):
@@ -96,6 +101,7 @@ class SimulationConfig:
     fall_drop: float = 0.25                # m: the run fails when the CoM drops this far below its start
     on_failure: str = "raise"              # "raise" or "stop" (return the truncated run, flagged)
     compile: bool | None = None            # None: compile if a C compiler is available
+    engine: str = "auto"                   # "compiled" (the whole step in C), "pinocchio", "auto" (see Simulator)
 
     def __post_init__(self):
         if not (self.duration > 0 and np.isfinite(self.duration)):
@@ -119,6 +125,8 @@ class SimulationConfig:
             raise ValueError(f"on_failure must be 'raise' or 'stop', got {self.on_failure!r}")
         if not (self.com_noise_std >= 0):
             raise ValueError(f"com_noise_std must be >= 0 m, got {self.com_noise_std}")
+        if self.engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {self.engine!r}")
         if self.walker is not None and not isinstance(self.walker, WalkerSupport):
             raise ValueError(f"walker must be a WalkerSupport or None, got {type(self.walker).__name__}")
 
@@ -309,8 +317,18 @@ class Simulator:
         finally:
             dyn.loads, dyn.observers = saved
 
+    def engine_for(self, controller: Controller) -> str:
+        """The engine a run of ``controller`` uses: "compiled" or "pinocchio" (see :mod:`~posturemap.simulation.compiled_run`)."""
+        return select_engine(self, controller)
+
     def _run(self, controller: Controller, command, z0, label: str) -> SimulationResult:
-        cfg, dyn, ul = self.config, self.dynamics, self.upper_limb
+        plan = self._plan(controller, command, z0)
+        engine = select_engine(self, controller)
+        acc = run_compiled(self, controller, plan) if engine == "compiled" else self._loop(controller, plan)
+        return self._finish(controller, plan, acc, engine, label)
+
+    def _plan(self, controller: Controller, command, z0) -> RunPlan:
+        cfg, dyn = self.config, self.dynamics
         names = tuple(self.muscles.names)
         if set(controller.muscle_names) != set(names):
             raise ValueError(f"controller {controller.name!r} drives {controller.muscle_names}, the simulation "
@@ -322,29 +340,14 @@ class Simulator:
             raise ValueError(f"controller period {period} s is not a multiple of the upper-limb period "
                              f"{cfg.upper_limb_period} s")
         ctrl_every = int(round(ctrl_every))
-        n_sub = int(round(cfg.upper_limb_period / cfg.dt))
         rec_every = int(round(cfg.record_period / cfg.upper_limb_period))
         n_ul = int(round(cfg.duration / cfg.upper_limb_period))
         n_rec = n_ul // rec_every + 1
-        h = cfg.dt
         T = cfg.upper_limb_period
         command = command or HoldCommand(self.model, self.neutral_z)
         z = (self.neutral_z if z0 is None else np.asarray(z0, dtype=float)).copy()
         if z.shape != (dyn.nz,) or not np.all(np.isfinite(z)):
             raise ValueError(f"initial posture must be {dyn.nz} finite numbers")
-        v = np.zeros(dyn.nv)
-        rng = np.random.default_rng(cfg.seed)
-        controller.reset()
-
-        rec = {"t": np.zeros(n_rec), "z": np.zeros((n_rec, dyn.nz)), "q": np.zeros((n_rec, dyn.nq)),
-               "v": np.zeros((n_rec, dyn.nv)), "com": np.zeros((n_rec, 3)), "com_command": np.zeros((n_rec, 2)),
-               "activations": np.zeros((n_rec, dyn.nm)), "excitations": np.zeros((n_rec, dyn.nm)),
-               "muscle_forces": np.zeros((n_rec, dyn.nm)), "drift_position": np.zeros(n_rec),
-               "drift_rotation": np.zeros(n_rec), "contact_wrenches": np.zeros((n_rec, 2, 6))}
-        for key in ("shoulder_positions", "shoulder_commands", "shoulder_forces"):
-            rec[key] = np.zeros((n_rec, 2, 3))
-        for key in ("torso_pitch", "torso_pitch_command", "torso_moments"):
-            rec[key] = np.zeros(n_rec)
         # commands at every upper-limb update, precomputed
         times = np.arange(n_ul + 1) * T
         if hasattr(command, "batch"):
@@ -360,6 +363,22 @@ class Simulator:
             pitch_cmd_all = np.full(n_ul + 1, torso_pitch(self.model, self.neutral_z))
         if not (np.all(np.isfinite(com_cmd_all)) and np.all(np.isfinite(cps_all)) and np.all(np.isfinite(pitch_cmd_all))):
             raise ValueError("the command contains NaN or inf")
+        return RunPlan(order=order, ctrl_every=ctrl_every, rec_every=rec_every, n_ul=n_ul, n_rec=n_rec, T=T,
+                       command=command, z0=z, com_cmd=com_cmd_all, cps=cps_all, pitch_cmd=pitch_cmd_all)
+
+    def _loop(self, controller: Controller, plan: RunPlan) -> dict:
+        """The Pinocchio engine: Python steps, ``constraintDynamics`` at every stage of the integrator."""
+        cfg, dyn, ul = self.config, self.dynamics, self.upper_limb
+        order, ctrl_every, rec_every, n_ul, n_rec, T = (plan.order, plan.ctrl_every, plan.rec_every, plan.n_ul,
+                                                        plan.n_rec, plan.T)
+        com_cmd_all, cps_all, pitch_cmd_all = plan.com_cmd, plan.cps, plan.pitch_cmd
+        n_sub = int(round(cfg.upper_limb_period / cfg.dt))
+        h = cfg.dt
+        z = plan.z0.copy()
+        v = np.zeros(dyn.nv)
+        rng = np.random.default_rng(cfg.seed)
+        controller.reset()
+        rec = new_record(n_rec, dyn.nz, dyn.nq, dyn.nv, dyn.nm)
         walker = TorsoSupportPD(cfg.walker, cfg.upper_limb_period) if cfg.walker is not None else None
         lever = cfg.walker.lever_arm if cfg.walker is not None else 1.0
 
@@ -387,13 +406,8 @@ class Simulator:
                 max_dp = dp
             if dr > max_dr:
                 max_dr = dr
-            if not (np.all(np.isfinite(z)) and np.all(np.isfinite(v))):
-                failure = f"non-finite state at t = {t:.3f} s"
-            elif com0_z - com[2] > cfg.fall_drop:
-                failure = f"the body fell: CoM {100 * (com0_z - com[2]):.0f} cm below its start at t = {t:.3f} s"
+            failure = failure_at(t, z, v, com, com0_z, cfg.fall_drop)
             if failure:
-                if cfg.on_failure == "raise":
-                    raise SimulationError(f"{label or controller.name}: {failure}")
                 break
             record = k % rec_every == 0 and n_rec_done < n_rec
             q = dyn.q_from_z(z) if (record or k % ctrl_every == 0) else None
@@ -459,25 +473,41 @@ class Simulator:
                     z = z + h * dyn.zdot_from_v(z, v)
                 np.clip(a, 0.0, 1.0, out=a)
         wall = time.perf_counter() - wall0
-        n = n_rec_done
-        arrays = {k: rec[k][:n] for k in _ARRAYS}
+        n_evals = dyn.n_evals
+        dyn.n_evals = 0
+        return {"rec": rec, "n_rec": n_rec_done, "failure": failure, "effort_integral": effort_int,
+                "tracking_integral": track_int, "force_squared_integral": force_sq_int,
+                "tracking_squared_window": track_sq_window, "hand_integral": hand_int, "window_length": window_len,
+                "max_dp": max_dp, "max_dr": max_dr, "wall": wall, "n_evaluations": n_evals}
+
+    def _finish(self, controller: Controller, plan: RunPlan, acc: dict, engine: str, label: str) -> SimulationResult:
+        cfg, dyn = self.config, self.dynamics
+        failure = acc["failure"]
+        if failure and cfg.on_failure == "raise":
+            raise SimulationError(f"{label or controller.name}: {failure}")
+        n = acc["n_rec"]
+        arrays = {k: acc["rec"][k][:n] for k in _ARRAYS}
         sim_time = float(arrays["t"][-1]) if n else 0.0
+        window_len, wall = acc["window_length"], acc["wall"]
+        w0, w1 = cfg.effort_window
         metrics = {
             "failed": failure is not None, "failure": failure, "simulated_time_s": sim_time,
-            "effort_window_s": [w0, w1], "effort_integral_Ns": effort_int,
-            "mean_effort_N": effort_int / window_len if window_len > 0 else None,
-            "mean_walker_hand_force_N": hand_int / window_len if window_len > 0 else None,
-            "tracking_rms_m": float(np.sqrt(track_sq_window / window_len)) if window_len > 0 else None,
-            "tracking_integral_m2s": track_int, "force_squared_integral_N2s": force_sq_int,
-            "max_drift_position_m": max_dp, "max_drift_rotation_rad": max_dr,
+            "effort_window_s": [w0, w1], "effort_integral_Ns": acc["effort_integral"],
+            "mean_effort_N": acc["effort_integral"] / window_len if window_len > 0 else None,
+            "mean_walker_hand_force_N": acc["hand_integral"] / window_len if window_len > 0 else None,
+            "tracking_rms_m": float(np.sqrt(acc["tracking_squared_window"] / window_len)) if window_len > 0 else None,
+            "tracking_integral_m2s": acc["tracking_integral"], "force_squared_integral_N2s": acc["force_squared_integral"],
+            "max_drift_position_m": acc["max_dp"], "max_drift_rotation_rad": acc["max_dr"],
             "wall_time_s": wall, "real_time_factor": sim_time / wall if wall > 0 else None,
-            "n_evaluations": dyn.n_evals, "compiled": dyn.compiled,
+            "n_evaluations": acc["n_evaluations"], "compiled": dyn.compiled if engine == "pinocchio" else True,
+            "engine": engine,
         }
-        dyn.n_evals = 0
+        names = tuple(self.muscles.names)
         meta = {
             "label": label, "model": self.model.name, "model_hash": self.model.model_hash,
             "joint_names": list(self.model.joint_names), "muscle_names": list(names),
-            "controller": controller.name, "command": command.describe() if hasattr(command, "describe") else {},
+            "controller": controller.name,
+            "command": plan.command.describe() if hasattr(plan.command, "describe") else {},
             "upper_limb": {"gains": self.upper_limb.gains.to_dict(), "N": self.upper_limb.n,
                            "period_s": self.upper_limb.period},
             "walker": None if cfg.walker is None else cfg.walker.to_dict(),

@@ -184,7 +184,14 @@ class FilteredDerivative:
 
 
 class UpperLimbPD:
-    """Shoulder forces from the PD law, one update per call (the caller holds them for ``period``)."""
+    """Shoulder forces from the PD law, one update per call (the caller holds them for ``period``).
+
+    ``force_mask`` (2 x 3, ones here) multiplies the forces of a subclass that supports only some shoulders;
+    ``compiled_law`` declares that :meth:`update` is this law times the mask, which the simulator's compiled
+    engine (:mod:`posturemap.simulation.compiled_run`) evaluates in C instead of calling :meth:`update`; a
+    subclass that changes the law must not declare it."""
+
+    compiled_law = True
     def __init__(self, gains: UpperLimbGains | None = None, n: float = N_FILTER, period: float = UL_UPDATE_PERIOD):
         self.gains = gains or UpperLimbGains.paper()
         if not (8 <= n <= 16):
@@ -192,6 +199,7 @@ class UpperLimbPD:
         self.n, self.period = float(n), float(period)
         self.derivative = FilteredDerivative(self.gains.KP, self.gains.KD, n, period)
         self._kp = self.gains.KP
+        self.force_mask = np.ones((2, 3))
         self.last_error = np.zeros((2, 3))
         self.last_force = np.zeros((2, 3))
 

@@ -1,0 +1,110 @@
+"""The simulator's compiled engine runs what its Pinocchio engine runs: same records and metrics."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from posturemap.control.base import BaselineStimulation, NoStimulation
+from posturemap.feedback.perturbations import OneArmSupport
+from posturemap.simulation.dynamics import PointForce, StepLog
+from posturemap.simulation.simulator import SimulationConfig, Simulator
+from posturemap.simulation.upper_limb import UpperLimbPD
+
+from .test_simulator import Push, _pelvis_push
+
+SERIES = ("z", "v", "com", "shoulder_forces", "activations", "excitations", "contact_wrenches", "muscle_forces",
+          "torso_moments", "torso_pitch", "drift_position")
+METRICS = ("effort_integral_Ns", "mean_effort_N", "tracking_integral_m2s", "force_squared_integral_N2s",
+           "max_drift_position_m", "simulated_time_s", "mean_walker_hand_force_N")
+
+
+def _pair(sim, **changes):
+    mk = lambda engine: sim.copy(upper_limb=UpperLimbPD(sim.upper_limb.gains), engine=engine, **changes)
+    return mk("compiled"), mk("pinocchio")
+
+
+def _same(rc, rp, atol=1e-8):
+    assert rc.metrics["engine"] == "compiled" and rp.metrics["engine"] == "pinocchio"
+    assert rc.t.shape == rp.t.shape
+    np.testing.assert_array_equal(rc.t, rp.t)
+    for k in SERIES:
+        np.testing.assert_allclose(getattr(rc, k), getattr(rp, k), rtol=1e-7, atol=atol, err_msg=k)
+    np.testing.assert_allclose(rc.com, rp.com, atol=1e-9)
+    for k in METRICS:
+        if rp.metrics[k] is None:
+            assert rc.metrics[k] is None
+        else:
+            np.testing.assert_allclose(rc.metrics[k], rp.metrics[k], rtol=1e-8, atol=1e-12, err_msg=k)
+    assert rc.metrics["failed"] == rp.metrics["failed"] and rc.metrics["failure"] == rp.metrics["failure"]
+
+
+def test_engines_agree_on_a_pushed_shoulder_run_with_the_walker(sim, human, human_neutral, baseline, muscles):
+    c, p = _pair(sim, duration=1.0, record_period=0.01)
+    ctrl = BaselineStimulation(muscles.names, baseline)
+    cmd = Push(human, human_neutral.z)
+    _same(c.run(ctrl, cmd), p.run(ctrl, cmd))
+
+
+def test_engines_agree_without_a_walker_and_with_observation_noise(sim, baseline, muscles):
+    c, p = _pair(sim, duration=0.6, walker=None, com_noise_std=0.002, seed=4)
+    ctrl = BaselineStimulation(muscles.names, baseline)
+    _same(c.run(ctrl), p.run(ctrl))
+
+
+def test_engines_agree_with_a_load_and_an_observer_step_by_step(sim, baseline, muscles):
+    c, p = _pair(sim, duration=0.5)
+    ctrl = BaselineStimulation(muscles.names, baseline)
+    lc, lp = StepLog(), StepLog()
+    push = PointForce("pelvis", _pelvis_push)
+    rc, rp = c.run(ctrl, loads=[push], observers=[lc]), p.run(ctrl, loads=[push], observers=[lp])
+    _same(rc, rp)
+    assert len(lc.log) == len(lp.log) == 101
+    np.testing.assert_allclose([s.vdot for s in lc.log], [s.vdot for s in lp.log], rtol=1e-7, atol=1e-7)
+    np.testing.assert_array_equal([s.t for s in lc.log], [s.t for s in lp.log])
+
+
+def test_engines_agree_on_one_arm_support(sim, human, human_neutral, muscles, baseline):
+    ctrl = BaselineStimulation(muscles.names, baseline)
+    runs = []
+    for engine in ("compiled", "pinocchio"):
+        cfg = dataclasses.replace(sim.config, duration=0.4, engine=engine)
+        s = Simulator(human, muscles, human_neutral.z, cfg, OneArmSupport(), dynamics=sim.dynamics)
+        runs.append(s.run(ctrl))
+    _same(*runs)
+    assert np.all(runs[0].shoulder_forces[:, 0] == 0.0)          # the right arm is free
+
+
+def test_engines_agree_on_a_fall(sim, human_neutral, muscles):
+    c, p = _pair(sim, duration=3.0, walker=None, upper_limb_period=0.005, on_failure="stop")
+    weak = dataclasses.replace  # noqa: F841  (documenting: no support, no stimulation)
+    from posturemap.simulation.upper_limb import UpperLimbGains
+    soft = UpperLimbGains(np.full((2, 3), 1e-3), np.zeros((2, 3)))
+    c = c.copy(upper_limb=UpperLimbPD(soft))
+    p = p.copy(upper_limb=UpperLimbPD(soft))
+    rc, rp = c.run(NoStimulation(muscles.names)), p.run(NoStimulation(muscles.names))
+    assert rp.metrics["failed"] and "fell" in rp.metrics["failure"]
+    _same(rc, rp, atol=1e-6)
+
+
+def test_engine_choice_is_reported_and_checked(sim, muscles, baseline):
+    ctrl = BaselineStimulation(muscles.names, baseline)
+    auto = sim.copy(upper_limb=UpperLimbPD(sim.upper_limb.gains), duration=0.1)
+    assert auto.engine_for(ctrl) == ("compiled" if sim.dynamics.compiled else "pinocchio")
+    euler = sim.copy(upper_limb=UpperLimbPD(sim.upper_limb.gains), duration=0.1, integrator="euler")
+    assert euler.engine_for(ctrl) == "pinocchio"
+    assert euler.run(ctrl).metrics["engine"] == "pinocchio"
+    with pytest.raises(ValueError, match="integrator 'euler'"):
+        sim.copy(upper_limb=UpperLimbPD(sim.upper_limb.gains), duration=0.1, integrator="euler",
+                 engine="compiled").run(ctrl)
+    halved = sim.copy(upper_limb=UpperLimbPD(sim.upper_limb.gains), duration=0.1, dt=0.0025, engine="compiled")
+    with pytest.raises(ValueError, match="dt 0.0025"):
+        halved.run(ctrl)
+    with pytest.raises(ValueError, match="engine must be one of"):
+        SimulationConfig(engine="fast")
+
+    class Odd(UpperLimbPD):
+        def update(self, shoulder_positions, commanded_positions):
+            return 2.0 * super().update(shoulder_positions, commanded_positions)
+
+    assert sim.copy(upper_limb=Odd(sim.upper_limb.gains), duration=0.1).engine_for(ctrl) == "pinocchio"
