@@ -1,17 +1,20 @@
-"""Forward-simulation benchmark: compiled against interpreted dynamics, real-time factor, the protocol's 15 runs.
+"""Forward-simulation benchmark: the compiled engine against the Pinocchio engine; compiled against interpreted body.
 
     python benchmarks/bench_simulation.py [--subject-dir results/audu2014] [--workers N] [--compare-duration 10]
                                           [--rounds 3] [--quick] [--json PATH]
 
-Compared, in interleaved rounds (the baseline: the same simulator with ``SimulationConfig(compile=False)``,
-the closed-chain dynamics evaluated by CasADi's interpreter -- what runs when no C compiler is found):
-a ``--compare-duration``-s run of the posture follower's forward shift, with the dynamics compiled to C.
+Compared, in interleaved rounds, on a ``--compare-duration``-s run of the posture follower's forward shift:
+(1) the compiled engine (``SimulationConfig(engine="compiled")``: the whole 5-ms step in C) against the
+Pinocchio engine (``engine="pinocchio"``: Python RK4 over Pinocchio's ``constraintDynamics`` and the
+compiled body terms -- the simulator before the compiled engine); (2) the Pinocchio engine with the
+body terms compiled against interpreted (``compile=False``, what runs without a C compiler).
 Prints (does not assert) also: the real-time factor of a 30-s forward shift with all muscles and the
-posture follower (target >= 20x), the constraint drift, the step-halving check of the integrator
-(RK4 at 5 ms vs 2.5 ms vs 1.25 ms), and the wall time of all 15 runs (5 shifts x 3 conditions) on the
-grid's executor (no baseline: timed once).  Needs the subject's joint-angle map, activation map and
-statics (``posturemap reproduce`` writes them); without them it benchmarks standing at neutral with
-baseline stimulation.  ``--quick``: 2-s runs, step halving over 2 s, no 30-s run and no protocol runs.
+posture follower (target >= 100x), the constraint drift, the step-halving check of the integrator
+(RK4 at 5 ms vs 2.5 ms vs 1.25 ms, on the Pinocchio engine, which takes any dt), and the wall time of
+all protocol runs on the grid's executor (no baseline: timed once).  Needs the subject's joint-angle
+map, activation map and statics (``posturemap reproduce`` writes them); without them it benchmarks
+standing at neutral with baseline stimulation.  ``--quick``: 2-s runs, step halving over 2 s, no
+30-s run and no protocol runs.
 """
 
 import _rounds
@@ -39,7 +42,8 @@ from posturemap.simulation.upper_limb import UpperLimbGains
 def interpreted_twin(sim: Simulator) -> Simulator:
     """The same simulator (model, muscles, config, upper-limb model) on dynamics built with compile=False."""
     ul = type(sim.upper_limb)(sim.upper_limb.gains, sim.upper_limb.n, sim.upper_limb.period)
-    return Simulator(sim.model, sim.muscles, sim.neutral_z, dataclasses.replace(sim.config, compile=False), ul)
+    return Simulator(sim.model, sim.muscles, sim.neutral_z,
+                     dataclasses.replace(sim.config, compile=False, engine="pinocchio"), ul)
 
 
 def main(argv=None):
@@ -77,7 +81,19 @@ def main(argv=None):
         cmd = None
         what = f"forward simulation, {duration:g} s standing at neutral, baseline stimulation"
     n_muscles = len(sim.muscles.names)
-    what += f" ({n_muscles} muscles): compiled vs interpreted dynamics"
+    base_what = what
+    eng_c, eng_p = sim.copy(engine="compiled", duration=duration), sim.copy(engine="pinocchio", duration=duration)
+    eng_c.run(ctrl, cmd)                                          # warm-up: the compiled step (cached on disk)
+    res = _rounds.run_rounds([_rounds.Contender("compiled engine", lambda: eng_c.run(ctrl, cmd)),
+                              _rounds.Contender("pinocchio engine", lambda: eng_p.run(ctrl, cmd))],
+                             a.rounds, blas_threads=a.blas_threads)
+    dc = float(np.abs(res.values["compiled engine"].com - res.values["pinocchio engine"].com).max())
+    print(f"max CoM difference compiled vs Pinocchio engine over {duration:g} s: {dc:.1e} m")
+    report.add(res.compare("compiled engine", "pinocchio engine",
+                           f"{base_what} ({n_muscles} muscles): compiled engine vs Pinocchio engine",
+                           note=f"max CoM difference {dc:.0e} m"))
+    sim = sim.copy(engine="pinocchio")
+    what += f" ({n_muscles} muscles), Pinocchio engine: compiled vs interpreted body terms"
     if not sim.dynamics.compiled:
         report.add(_rounds.Comparison.missing(what, "compiled", "interpreted",
                                               "no C compiler: the dynamics are interpreted, nothing to compare",
@@ -96,8 +112,9 @@ def main(argv=None):
     if spec is not None and not a.quick:
         res = ctx.run("posture_follower", "forward", gains)
         m = res.metrics
-        print(f"one 30-s run ({n_muscles} muscles, posture follower, forward shift): {m['wall_time_s']:.2f} s wall, "
-              f"real-time factor {m['real_time_factor']:.1f}x (target >= 20x), {m['n_evaluations']} RHS evaluations "
+        print(f"one 30-s run ({n_muscles} muscles, posture follower, forward shift, {m.get('engine')} engine): "
+              f"{m['wall_time_s']:.2f} s wall, "
+              f"real-time factor {m['real_time_factor']:.1f}x (target >= 100x), {m['n_evaluations']} RHS evaluations "
               f"({1e6 * m['wall_time_s'] / m['n_evaluations']:.0f} us each incl. overhead), compiled: {m['compiled']}")
         print(f"max constraint drift over 30 s: {m['max_drift_position_m']:.2e} m, "
               f"{m['max_drift_rotation_rad']:.2e} rad (target <= 1e-6 m)")

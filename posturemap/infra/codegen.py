@@ -69,9 +69,10 @@ def compile_functions(funs, enable: bool | None = None, native: bool = False) ->
         return funs, False
     compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
     names = [f.name() for f in funs]
+    label = ", ".join(names)
     if compiler is None:
         if enable:
-            raise CodegenError(f"no C compiler found to compile {names}")
+            raise CodegenError(f"no C compiler found to compile {label}")
         return funs, False
     try:
         with tempfile.TemporaryDirectory() as tmp:
@@ -96,8 +97,8 @@ def compile_functions(funs, enable: bool | None = None, native: bool = False) ->
         return [ca.external(n, str(so)) for n in names], True
     except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
         if enable:
-            raise CodegenError(f"compiling {names} failed: {exc}") from exc
-        warnings.warn(f"posturemap: compiling {names} failed ({exc}); using CasADi's interpreter (slower)")
+            raise CodegenError(f"compiling {label} failed: {exc}") from exc
+        warnings.warn(f"posturemap: compiling {label} failed ({exc}); using CasADi's interpreter (slower)")
         return funs, False
 
 

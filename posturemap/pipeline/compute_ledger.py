@@ -4,7 +4,9 @@ A run that finds a stage cached spends almost nothing on it, so its own timings 
 the results cost. The ledger (``<results>/stage_compute.json``) remembers, per stage, the SHA-256 of the
 artifact the stage produced and the wall time of the run that produced it: when this run's artifact is
 byte-identical to the ledger's, the stage was reused and the recorded time stands; otherwise the stage
-was recomputed now and this run's time replaces it. ``manifest.json`` carries the result as
+was recomputed now and this run's time replaces it -- plus, when the artifact says it reused cached
+sub-results (``reused_compute_wall_s``: the trajectory optimisation's stored ramp solves), their recorded
+cost, so a stage that only reassembled cached solves is not counted as cheap. ``manifest.json`` carries the result as
 ``stage_compute_s`` and its sum.
 """
 from __future__ import annotations
@@ -42,6 +44,17 @@ def _digest(path: Path) -> str | None:
     return hashlib.sha256(path.read_bytes()).hexdigest() if path.exists() else None
 
 
+def _reused_inside(artifact: Path) -> float:
+    """An artifact's ``reused_compute_wall_s`` (the wall time of cached sub-results it reused), 0 without one."""
+    if artifact.suffix != ".json" or not artifact.exists():
+        return 0.0
+    try:
+        value = read_json(artifact).get("reused_compute_wall_s", 0.0)
+    except (ValueError, OSError, AttributeError):
+        return 0.0
+    return float(value) if isinstance(value, (int, float)) and value > 0 else 0.0
+
+
 def update_ledger(results: Path, timings: dict, subject: str, seed000_subject: str) -> dict:
     """Stage -> compute seconds of its current artifact; the ledger file is updated atomically.
 
@@ -58,12 +71,19 @@ def update_ledger(results: Path, timings: dict, subject: str, seed000_subject: s
         if template is None:
             out[key] = float(seconds)
             continue
-        digest = _digest(results / template.format(s=subject, s0=seed000_subject))
+        artifact = results / template.format(s=subject, s0=seed000_subject)
+        digest = _digest(artifact)
         prev = old.get(key)
         if prev and digest is not None and prev.get("sha256") == digest:
             ledger[key] = prev                              # reused: the time of the run that computed it
         else:
-            ledger[key] = {"sha256": digest, "compute_s": float(seconds)}
+            entry = {"sha256": digest, "compute_s": float(seconds)}
+            reused = _reused_inside(artifact)
+            if reused:
+                # the stage ran now but reused cached sub-results (the trajectory optimisation's ramp solves):
+                # their own recorded cost counts, or the ledger would understate a from-scratch run
+                entry.update(compute_s=float(seconds) + reused, run_s=float(seconds), reused_inside_s=reused)
+            ledger[key] = entry
         out[key] = ledger[key]["compute_s"]
     atomic_write_json(path, ledger)
     return out

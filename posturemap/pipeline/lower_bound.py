@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import os
 import time
 from pathlib import Path
 
@@ -195,6 +196,7 @@ def _solve_cached(problem, path: Path, guess_fn, log: list) -> to.PostureShiftSo
             old = to.PostureShiftSolution.load(path)
             if _same_problem(old.problem, problem):
                 log.append(f"{path.name}: reused ({old.status})")
+                old.reused = True
                 return old
         except (ValueError, KeyError, TypeError) as exc:
             log.append(f"{path.name}: not reused ({exc}); solved again")
@@ -232,8 +234,12 @@ def solve_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, name
     path = out / f"{target}_{name}_N{settings.intervals}.json"
     log: list = []
     sol = _solve_cached(problem, path, lambda: sh.guess(problem, _ramp_start(sh, name)), log)
+    reused = bool(getattr(sol, "reused", False))
+    wall = time.perf_counter() - t0
+    # what this ramp cost when it was solved: the stored solve's own times when reused (the compute ledger)
+    cost = float(sol.solve_time_s + sol.build_time_s) if reused else wall
     return {"target": target, "ramp": name, "file": str(path), "summary": sol.summary(), "log": log,
-            "wall_time_s": time.perf_counter() - t0}
+            "wall_time_s": wall, "reused": reused, "compute_s": cost}
 
 
 def refine_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, name: str) -> dict:
@@ -256,7 +262,8 @@ def refine_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, nam
             if old.get("request") == want:
                 for f in old["files"].values():
                     to.PostureShiftSolution.load(f)          # its solutions must be whole too
-                return {**old, "log": [f"{path.name}: reused ({old['stopped']})"]}
+                return {**old, "log": [f"{path.name}: reused ({old['stopped']})"], "reused": True,
+                        "compute_s": float(old.get("wall_time_s", 0.0))}
         except (ValueError, KeyError, TypeError, OSError) as exc:
             logging.getLogger("posturemap").warning("recomputing the mesh study %s: %s", path, exc)
     r = to.refine_mesh(problem, coarse=first, threshold=settings.mesh_threshold, max_rounds=settings.refine_rounds,
@@ -270,7 +277,7 @@ def refine_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, nam
            "mesh": None if r["problem"].mesh is None else list(r["problem"].mesh), "files": files,
            "solution": r["solution"].summary(), "check": r["check"].summary(), "wall_time_s": time.perf_counter() - t0}
     write_verified_json(path, rec)
-    return {**rec, "log": [f"{path.name}: {r['stopped']} after {len(r['rounds'])} round(s); {last['n_intervals'][0]} "
+    return {**rec, "reused": False, "compute_s": rec["wall_time_s"], "log": [f"{path.name}: {r['stopped']} after {len(r['rounds'])} round(s); {last['n_intervals'][0]} "
                            f"intervals, halving changes the objective {100 * last['relative_change_objective']:.2f} %"]}
 
 
@@ -379,15 +386,29 @@ def _lower_bound_stage(subject_dir: Path, settings: LowerBoundSettings, schedule
     if settings.dynamic_map:
         dmap_rec = _dynamic_map(sh, subject_dir, settings, solutions, per_target, efforts, tracking, notes)
     notes += _mesh_notes(per_target, efforts, settings)
+    ramps = ramp_costs(first, mesh, workers)
     report = {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "key": key, "settings": dataclasses.asdict(settings),
               "timing": dataclasses.asdict(sh.timing), "weights": dataclasses.asdict(sh.template.weights),
               "com_tolerance_m": sh.template.com_tolerance, "targets": per_target, "controller_efforts_N": efforts,
               "tracking_rms_m": tracking, "replay_forward_up": replay, "dynamic_activation_map": dmap_rec,
               "percent_of_possible": percent_of_possible(efforts, {t: r["bound"]["mean_effort_N"]
                                                                    for t, r in per_target.items()}),
-              "notes": notes, "wall_time_s": time.perf_counter() - t0}
+              "notes": notes, "ramp_solves": ramps, "reused_compute_wall_s": ramps["reused_wall_estimate_s"],
+              "wall_time_s": time.perf_counter() - t0}
     write_summary(path, report)
     return report
+
+
+def ramp_costs(first: dict, mesh: dict, workers) -> dict:
+    """What the ramps' solves cost: seconds solved in this run and seconds of reused solutions (their own
+    recorded solve times, summed over ramps), and the wall time the reused ones would take again on this
+    run's workers (their sum / the workers: an estimate, the compute ledger adds it to the stage's time)."""
+    tasks = list(first.values()) + list(mesh.values())
+    reused = [r.get("compute_s", 0.0) for r in tasks if r.get("reused")]
+    now = [r.get("compute_s", 0.0) for r in tasks if not r.get("reused") and not r.get("mirror_of")]
+    n = max(1, min(int(workers or os.cpu_count() or 1), max(1, len(reused))))
+    return {"solved_now_s": float(sum(now)), "reused_s": float(sum(reused)), "n_reused": len(reused),
+            "n_solved_now": len(now), "workers": n, "reused_wall_estimate_s": float(sum(reused)) / n}
 
 
 def _compose_target(sh: "_Shifts", settings: LowerBoundSettings, t: str, first: dict, mesh: dict) -> tuple[dict, dict]:

@@ -50,7 +50,7 @@ SEED_DEADBAND_MAXIMA = {"front": 0.130, "back": 0.532, "left": 0.738, "right": 0
 def run_tuning_stage(out_dir, n_shifts: int = 10) -> dict:
     """Figure 7 on our model: ``tuning.json``."""
     out_dir = Path(out_dir)
-    key = input_hash("tuning", 4, (out_dir / "ann.json").read_text(), (out_dir / "regression.json").read_text(),
+    key = input_hash("tuning", 5, (out_dir / "ann.json").read_text(), (out_dir / "regression.json").read_text(),
                      n_shifts)
 
     def run():
@@ -78,7 +78,7 @@ def run_evaluation_stage(out_dir, n_trials: int = 30, scheduler=None, workers=No
     out_dir = Path(out_dir)
     tuning = read_verified_json(out_dir / "tuning.json")
     induced = read_verified_json(out_dir / "induced.json")
-    key = input_hash("evaluation", 3, tuning["key"], n_trials)
+    key = input_hash("evaluation", 4, tuning["key"], n_trials)
 
     def compute():
         gains = DirectionalGains(**tuning["gains"])
@@ -121,7 +121,7 @@ def run_combined_evaluation_stage(out_dir, n_trials: int = 30) -> dict:
     out_dir = Path(out_dir)
     tuning = read_verified_json(out_dir / "tuning.json")
     evaluation = read_verified_json(out_dir / "evaluation.json")
-    key = input_hash("combined_evaluation", 2, tuning["key"], evaluation["key"], n_trials)
+    key = input_hash("combined_evaluation", 3, tuning["key"], evaluation["key"], n_trials)
 
     def compute():
         gains = DirectionalGains(**tuning["gains"])
@@ -187,7 +187,7 @@ def run_posture_shift_feedback_stage(subject_dir, gains: DirectionalGains = SEED
     summary_path = subject_dir / "protocol_summary.json"
     protocol = read_verified_json(summary_path) if summary_path.exists() else None
     ul = UpperLimbGains.from_dict(protocol["gains"]) if protocol else UpperLimbGains.paper()
-    key = input_hash("posture_shift", 4, dataclasses.asdict(gains), (subject_dir / "joint_angle_map.json").read_text(),
+    key = input_hash("posture_shift", 5, dataclasses.asdict(gains), (subject_dir / "joint_angle_map.json").read_text(),
                      (subject_dir / "activation_map.json").read_text(), spec.baseline_activations, ul.to_dict(),
                      protocol.get("key") if protocol else None)
     sims = subject_dir / "simulations"
@@ -277,7 +277,7 @@ def run_induced_stage(out_dir, subject: str = "nataraj2012", n_trials: int = 80,
     recruitment = dict(recruitment or {})
     ctx = seed000_context(subject, recruitment)
     s = ctx.setup
-    key = input_hash("induced", 6, subject, s.model.model_hash, s.muscles.identity(), n_trials, seed,
+    key = input_hash("induced", 7, subject, s.model.model_hash, s.muscles.identity(), n_trials, seed,
                      dataclasses.asdict(variability),
                      s.model.subject.channels, sorted(recruitment.items()))
     old = reusable(path, key)
@@ -397,7 +397,7 @@ def run_regression_stage(out_dir, subject: str = "nataraj2012", n_reps: int = 4,
     recruitment = dict(recruitment or {})
     ctx = seed000_context(subject, recruitment)
     s = ctx.setup
-    key = input_hash("regression", 4, subject, s.model.model_hash, s.muscles.identity(), n_reps, n_shifts, seed,
+    key = input_hash("regression", 5, subject, s.model.model_hash, s.muscles.identity(), n_reps, n_shifts, seed,
                      dataclasses.asdict(spec), sorted(recruitment.items()))
     old = reusable(path, key)
     if old is not None:

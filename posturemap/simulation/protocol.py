@@ -389,9 +389,21 @@ def summarise(metrics: dict) -> dict:
             "tracking_rms_m": {c: {t: m.get("tracking_rms_m") for t, m in d.items()} for c, d in metrics.items()},
             "steady_effort_start_N": {c: {t: m.get("steady_effort_start_N") for t, m in d.items()}
                                       for c, d in metrics.items()},
-            "failed": [f"{c}/{t}: {m['failure']}" for c, d in metrics.items() for t, m in d.items() if m["failed"]]}
+            "failed": [f"{c}/{t}: {m['failure']}" for c, d in metrics.items() for t, m in d.items() if m["failed"]],
+            "speed": speed_summary([m for d in metrics.values() for m in d.values()])}
+
+
+def speed_summary(runs) -> dict:
+    """Median and range of the runs' real-time factors (simulated / wall time) and the engines they ran on."""
+    rtf = [m["real_time_factor"] for m in runs if m.get("real_time_factor")]
+    engines: dict = {}
+    for m in runs:
+        engines[m.get("engine", "pinocchio")] = engines.get(m.get("engine", "pinocchio"), 0) + 1
+    return {"runs": len(rtf), "median_real_time_factor": float(np.median(rtf)) if rtf else None,
+            "min_real_time_factor": float(np.min(rtf)) if rtf else None,
+            "max_real_time_factor": float(np.max(rtf)) if rtf else None, "engines": engines}
 
 
 __all__ = ["CONDITIONS", "VARIANT_CONDITIONS", "TARGETS", "ShiftTiming", "ShiftCommand", "target_offset", "mean_effort", "percent_difference",
            "percent_difference_table", "tracking_error", "ProtocolSpec", "ProtocolContext", "run_one", "run_protocol",
-           "spec_from_artifacts", "summarise"]
+           "spec_from_artifacts", "speed_summary", "summarise"]

@@ -14,3 +14,15 @@ def test_reused_artifacts_keep_their_compute_time(tmp_path):
     third = update_ledger(tmp_path, {"sub/grid": 35.0, "total": 36.0}, "sub", "s0")
     assert third == {"sub/grid": 35.0}
     assert read_json(tmp_path / LEDGER)["sub/grid"]["compute_s"] == 35.0
+
+
+def test_a_stage_that_reused_cached_sub_results_counts_their_cost(tmp_path):
+    (tmp_path / "sub").mkdir()
+    art = tmp_path / "sub" / "lower_bound.json"
+    art.write_text('{"reused_compute_wall_s": 600.0}')              # the ramp solves it reused cost 600 s
+    out = update_ledger(tmp_path, {"trajopt_lower_bound": 11.0}, "sub", "s0")
+    assert out == {"trajopt_lower_bound": 611.0}
+    entry = read_json(tmp_path / LEDGER)["trajopt_lower_bound"]
+    assert entry["run_s"] == 11.0 and entry["reused_inside_s"] == 600.0
+    art.write_text('{"reused_compute_wall_s": 0}')                  # everything solved in this run
+    assert update_ledger(tmp_path, {"trajopt_lower_bound": 700.0}, "sub", "s0") == {"trajopt_lower_bound": 700.0}
