@@ -188,9 +188,10 @@ def _same_problem(stored: dict, problem) -> bool:
     return a == json.loads(to_json(problem.to_dict()))
 
 
-def _solve_cached(problem, path: Path, guess_fn, log: list) -> to.PostureShiftSolution:
-    """Solve, or reuse the stored solution of the same problem; a failed solve from a simulation guess is
-    retried from the quasi-static guess.  Every solve goes into ``log``."""
+def _solve_cached(problem, path: Path, guesses, log: list) -> to.PostureShiftSolution:
+    """Solve, or reuse the stored solution of the same problem.  ``guesses``: (name, function) pairs tried in
+    order until a solve converges (a guess that cannot be made is skipped, saying why), then the
+    quasi-static guess; every attempt goes into ``log`` and the solution records the guess it came from."""
     if path.exists():
         try:
             old = to.PostureShiftSolution.load(path)
@@ -200,14 +201,21 @@ def _solve_cached(problem, path: Path, guess_fn, log: list) -> to.PostureShiftSo
                 return old
         except (ValueError, KeyError, TypeError) as exc:
             log.append(f"{path.name}: not reused ({exc}); solved again")
-    guess = guess_fn()
-    source = guess["source"] if isinstance(guess, dict) else "solution"
-    sol = to.solve_posture_shift(problem, guess)
-    if not sol.converged and not source.startswith("quasi-static"):
-        log.append(f"{path.name}: {sol.status} from the {source} guess; retried from the quasi-static guess")
-        sol = to.solve_posture_shift(problem, to.quasi_static_guess(problem))
-        source = "quasi-static holds"
-    log.append(f"{path.name}: {sol.status}, {sol.iterations} iterations, {sol.solve_time_s:.1f} s (guess: {source})")
+    sol, source, tried = None, None, set()
+    for name, make in [*guesses, ("quasi-static holds", lambda: to.quasi_static_guess(problem))]:
+        try:
+            guess = make()
+        except (to.TrajOptError, ValueError, KeyError, OSError) as exc:
+            log.append(f"{path.name}: no {name} guess ({exc})")
+            continue
+        source = guess["source"] if isinstance(guess, dict) else name
+        if source in tried:                 # (the simulation guess is quasi-static when there is no run)
+            continue
+        tried.add(source)
+        sol = to.solve_posture_shift(problem, guess)
+        log.append(f"{path.name}: {sol.status}, {sol.iterations} iterations, {sol.solve_time_s:.1f} s (guess: {source})")
+        if sol.converged:
+            break
     sol.problem = dict(sol.problem, initial_guess=source)
     sol.save(path)
     return sol
@@ -233,7 +241,18 @@ def solve_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, name
     problem = _ramp_problem(sh, target, name, settings.intervals)
     path = out / f"{target}_{name}_N{settings.intervals}.json"
     log: list = []
-    sol = _solve_cached(problem, path, lambda: sh.guess(problem, _ramp_start(sh, name)), log)
+    guesses = [("simulation", lambda: sh.guess(problem, _ramp_start(sh, name)))]
+    if name == "back":          # the way out reversed first: far fewer iterations (guess_from_reversed)
+        up_path = out / f"{target}_up_N{settings.intervals}.json"
+
+        def reversed_up():
+            up = to.PostureShiftSolution.load(up_path)
+            if not up.converged:
+                raise to.TrajOptError(f"{up_path.name} did not converge ({up.status})")
+            return to.guess_from_reversed(problem, up)
+
+        guesses.insert(0, ("reversed up-ramp", reversed_up))
+    sol = _solve_cached(problem, path, guesses, log)
     reused = bool(getattr(sol, "reused", False))
     wall = time.perf_counter() - t0
     # what this ramp cost when it was solved: the stored solve's own times when reused (the compute ledger)
@@ -502,8 +521,14 @@ def _solve_ramps(subject_dir, settings, targets, scheduler, workers) -> tuple[di
     if not ramps:
         return {}, {}
     with make_executor(scheduler, workers, label="trajectory optimisation") as ex:
-        futures = {r: ex.submit(solve_ramp, str(subject_dir), settings, *r) for r in ramps}
-        first = {r: f.result() for r, f in futures.items()}
+        # the ramps out first; each ramp back once its way out is solved (it starts from the reversed way out)
+        ups = {t: ex.submit(solve_ramp, str(subject_dir), settings, t, "up") for t in targets}
+        first, backs = {}, {}
+        for t, f in ups.items():
+            first[(t, "up")] = f.result()
+            backs[t] = ex.submit(solve_ramp, str(subject_dir), settings, t, "back")
+        for t, f in backs.items():
+            first[(t, "back")] = f.result()
         mesh = {}
         if settings.mesh_check:
             futures = {r: ex.submit(refine_ramp, str(subject_dir), settings, *r) for r in ramps

@@ -83,7 +83,8 @@ Modules (each imports only those listed before it):
 * :mod:`.transcription` -- the collocation NLP and its exact Jacobian and Hessian
 * :mod:`.solution` -- :class:`PostureShiftSolution` and its file format
 * :mod:`.static_hold` -- :func:`solve_static_hold`
-* :mod:`.guesses` -- :func:`quasi_static_guess`, :func:`guess_from_simulation`, :func:`guess_from_solution`
+* :mod:`.guesses` -- :func:`quasi_static_guess`, :func:`guess_from_simulation`, :func:`guess_from_solution`,
+  :func:`guess_from_reversed`
 * :mod:`.solve` -- :func:`solve_posture_shift`, :func:`map_multipliers` (warm starts)
 * :mod:`.mirror`, :mod:`.mesh`, :mod:`.replay`, :mod:`.composition` -- what is done with solutions
 """
@@ -91,7 +92,7 @@ Modules (each imports only those listed before it):
 from ..control.dynamic_map import (DYNAMIC_MAP_SCHEMA, DynamicActivationFollower, DynamicActivationMap,
                                    DynamicMapError, fit_dynamic_activation_map)
 from .composition import ProtocolTiming, com_velocities, protocol_lower_bound, shift_endpoint
-from .guesses import guess_from_simulation, guess_from_solution, quasi_static_guess
+from .guesses import guess_from_reversed, guess_from_simulation, guess_from_solution, quasi_static_guess
 from .mesh import mesh_convergence, objective_by_interval, refine_mesh
 from .mirror import mirror_solution
 from .physics import FORCE_SCALE, MOMENT_SCALE, activation_rate_expr, model_dynamics, node_physics
@@ -104,7 +105,7 @@ from .static_hold import solve_static_hold, static_hold_solver
 __all__ = [
     "SCHEMA", "SCHEMA_VERSION", "FORCE_SCALE", "MOMENT_SCALE", "DEFAULT_BAUMGARTE_KP", "TrajOptError", "TrajOptWeights",
     "PostureShiftProblem", "grid_posture", "model_dynamics", "activation_rate_expr", "node_physics",
-    "PostureShiftSolution", "quasi_static_guess", "guess_from_simulation", "guess_from_solution", "IPOPT_DEFAULTS",
+    "PostureShiftSolution", "quasi_static_guess", "guess_from_reversed", "guess_from_simulation", "guess_from_solution", "IPOPT_DEFAULTS",
     "WARM_START_OPTIONS", "solve_posture_shift", "map_multipliers", "mirror_solution", "mesh_convergence",
     "objective_by_interval", "refine_mesh", "static_hold_solver", "solve_static_hold", "replay_open_loop",
     "DYNAMIC_MAP_SCHEMA", "DynamicActivationMap", "DynamicMapError", "fit_dynamic_activation_map",

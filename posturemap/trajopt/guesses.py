@@ -145,3 +145,29 @@ def guess_from_solution(problem: PostureShiftProblem, solution: PostureShiftSolu
     lam_i = np.stack([np.interp(problem.times, solution.t, lam[:, j]) for j in range(12)], axis=-1)
     W = np.vstack([s["vdot"].T, lam_i.T])
     return {"X": X, "U": U, "W": W, "source": "solution"}
+
+
+def guess_from_reversed(problem: PostureShiftProblem, solution: PostureShiftSolution, tol: float = 1e-4) -> dict:
+    """The time reversal of a solution of the opposite ramp (``solution`` goes from the problem's end posture
+    to its start, over the same duration), interpolated onto the problem's nodes: postures and activations
+    reversed, velocities negated, accelerations, forces and wrenches reversed.
+
+    Why: a ramp back from the target retraces the way out, so the reversed optimum of the way out is a
+    guess that already satisfies the endpoints and nearly the dynamics (muscle activation and damping are
+    not time-reversible: not exactly).  Measured on the left shift's ramp back (40 intervals): IPOPT takes
+    161 iterations from it against 625 from the posture follower's simulation.
+    """
+    if abs(solution.t[-1] - problem.horizon) > 1e-9:
+        raise TrajOptError(f"the solution lasts {solution.t[-1]} s, the problem {problem.horizon} s")
+    gap = max(float(np.max(np.abs(solution.z[0] - problem.z_end))), float(np.max(np.abs(solution.z[-1] - problem.z_start))))
+    if gap > tol:
+        raise TrajOptError(f"the solution does not run from the problem's end posture to its start (off by {gap:.1e})")
+    tr = problem.horizon - problem.times
+    s = solution.interpolate(tr)
+    X = np.vstack([s["z"].T, -s["v"].T, s["activations"].T])
+    U = np.vstack([s["excitations"].T, (s["shoulder_forces"].reshape(-1, 6) / FORCE_SCALE).T,
+                   s["torso_moments"][None, :] / MOMENT_SCALE])
+    lam = solution.sole_wrenches.reshape(len(solution.t), 12) / (problem.model.total_mass * GRAVITY)
+    lam_i = np.stack([np.interp(tr, solution.t, lam[:, j]) for j in range(12)], axis=-1)
+    W = np.vstack([s["vdot"].T, lam_i.T])
+    return {"X": X, "U": U, "W": W, "source": "reversed opposite ramp"}

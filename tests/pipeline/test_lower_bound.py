@@ -65,3 +65,28 @@ def test_ann_efforts_need_the_protocols_gains(tmp_path):
     eff, _ = _ann_efforts(tmp_path / "nowhere", {"key": "abc"}, notes)
     assert eff == {} and "missing" in notes[1]
     json.dumps(notes)
+
+
+def test_a_ramp_tries_its_guesses_in_order_and_records_the_one_that_converged(tmp_path, monkeypatch):
+    from posturemap.pipeline import lower_bound as lb
+
+    class Fake:
+        def __init__(self, source):
+            self.converged = source == "simulation"
+            self.status, self.iterations, self.solve_time_s, self.problem = "s", 3, 0.5, {}
+
+        def save(self, path):
+            self.saved = path
+
+    monkeypatch.setattr(lb.to, "solve_posture_shift", lambda problem, guess: Fake(guess["source"]))
+
+    def no_way_out():
+        raise lb.to.TrajOptError("the way out did not converge")
+
+    log = []
+    sol = lb._solve_cached(None, tmp_path / "r.json", [("reversed up-ramp", no_way_out),
+                                                        ("first", lambda: {"source": "reversed opposite ramp"}),
+                                                        ("simulation", lambda: {"source": "simulation"})], log)
+    assert sol.converged and sol.problem["initial_guess"] == "simulation"
+    assert "no reversed up-ramp guess (the way out did not converge)" in log[0]
+    assert "reversed opposite ramp" in log[1] and "simulation" in log[2] and len(log) == 3

@@ -29,3 +29,22 @@ def test_guesses_fit_the_problem(tiny, tiny_solution):
         to.guess_from_simulation(tiny, run, t_offset=0.0)
     with pytest.raises(to.TrajOptError, match="postures"):
         to.quasi_static_guess(tiny, "random")
+
+
+def test_the_reversed_opposite_ramp_is_a_guess_of_the_way_back(tiny, tiny_solution):
+    back = tiny.with_(z_start=tiny.z_end, z_end=tiny.z_start, label="tiny back")
+    g = to.guess_from_reversed(back, tiny_solution)
+    assert g["source"] == "reversed opposite ramp"
+    nlp = _nlp_for(back, "exact", to.IPOPT_DEFAULTS)
+    for key, shape in zip(("X", "U", "W"), nlp.shapes):
+        assert g[key].shape == shape
+    nz, nv = tiny.model.kin.nz, tiny.model.model.nv
+    np.testing.assert_allclose(g["X"][:nz, 0], tiny_solution.z[-1], atol=1e-12)  # starts where the way out ended
+    np.testing.assert_allclose(g["X"][:nz, 0], back.z_start, atol=1e-4)
+    np.testing.assert_allclose(g["X"][:nz, -1], back.z_end, atol=1e-4)
+    np.testing.assert_allclose(g["X"][nz:nz + nv, 0], -tiny_solution.v[-1], atol=1e-12)   # velocities negated
+    np.testing.assert_allclose(g["U"][:tiny.muscles.n, 0], tiny_solution.excitations[-1], atol=1e-12)
+    sol = to.solve_posture_shift(back, g)
+    assert sol.converged
+    with pytest.raises(to.TrajOptError, match="end posture"):
+        to.guess_from_reversed(tiny, tiny_solution)                               # not the opposite ramp
