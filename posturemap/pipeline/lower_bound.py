@@ -10,6 +10,13 @@ protocol stage), ANN acceleration feedback (seed 000's controller in the same pr
 upper-limb gains) and the dynamic activation map fitted here -- as "percent of the possible
 reduction achieved" = 100 (E_UL alone - E) / (E_UL alone - E_optimal).
 
+Initial guesses.  A ramp out is solved from the posture follower's run of the same shift and from
+quasi-static holds, and the converged solution of least objective is kept (the NLP has local optima:
+the forward ramp from the simulation guess stopped at 80x the objective of the quasi-static one).  A
+ramp back starts from its ramp out reversed in time (:func:`posturemap.trajopt.guess_from_reversed`),
+falling back to the simulation and quasi-static guesses only if that does not converge.  The log of
+every ramp says which guesses were tried and which solution was kept.
+
 Every ramp gets a mesh check -- solved again with every interval halved, warm-started -- and, with
 ``refine_rounds`` > 0, adaptive refinement until halving changes its optimum by less than
 ``mesh_threshold`` (:func:`posturemap.trajopt.refine_mesh`) or the rounds run out; the result says
@@ -185,13 +192,18 @@ class _Shifts:
 def _same_problem(stored: dict, problem) -> bool:
     a = dict(stored)
     a.pop("initial_guess", None)
+    a.pop("guess_solves_s", None)
     return a == json.loads(to_json(problem.to_dict()))
 
 
-def _solve_cached(problem, path: Path, guesses, log: list) -> to.PostureShiftSolution:
-    """Solve, or reuse the stored solution of the same problem.  ``guesses``: (name, function) pairs tried in
-    order until a solve converges (a guess that cannot be made is skipped, saying why), then the
-    quasi-static guess; every attempt goes into ``log`` and the solution records the guess it came from."""
+def _solve_cached(problem, path: Path, guesses, log: list, keep: str = "first") -> to.PostureShiftSolution:
+    """Solve, or reuse the stored solution of the same problem.  ``guesses``: (name, function) pairs, then the
+    quasi-static guess.  ``keep="first"``: try them in order until a solve converges; ``"best"``: solve from
+    every one and keep the converged solution of least objective (a small multistart: the NLP has local
+    optima).  A guess that cannot be made is skipped, saying why; every attempt goes into ``log`` and the
+    solution records the guess it came from."""
+    if keep not in ("first", "best"):
+        raise ValueError(f"keep must be 'first' or 'best', got {keep!r}")
     if path.exists():
         try:
             old = to.PostureShiftSolution.load(path)
@@ -201,7 +213,7 @@ def _solve_cached(problem, path: Path, guesses, log: list) -> to.PostureShiftSol
                 return old
         except (ValueError, KeyError, TypeError) as exc:
             log.append(f"{path.name}: not reused ({exc}); solved again")
-    sol, source, tried = None, None, set()
+    best, best_source, tried, spent = None, None, set(), 0.0
     for name, make in [*guesses, ("quasi-static holds", lambda: to.quasi_static_guess(problem))]:
         try:
             guess = make()
@@ -213,12 +225,19 @@ def _solve_cached(problem, path: Path, guesses, log: list) -> to.PostureShiftSol
             continue
         tried.add(source)
         sol = to.solve_posture_shift(problem, guess)
-        log.append(f"{path.name}: {sol.status}, {sol.iterations} iterations, {sol.solve_time_s:.1f} s (guess: {source})")
-        if sol.converged:
+        spent += sol.solve_time_s + sol.build_time_s
+        log.append(f"{path.name}: {sol.status}, {sol.iterations} iterations, {sol.solve_time_s:.1f} s, objective "
+                   f"{sol.objective:.6g} (guess: {source})")
+        better = best is None or (sol.converged and (not best.converged or sol.objective < best.objective))
+        if better:
+            best, best_source = sol, source
+        if sol.converged and keep == "first":
             break
-    sol.problem = dict(sol.problem, initial_guess=source)
-    sol.save(path)
-    return sol
+    if keep == "best" and len(tried) > 1:
+        log.append(f"{path.name}: kept the solution from the {best_source} guess")
+    best.problem = dict(best.problem, initial_guess=best_source, guess_solves_s=spent)   # what all attempts cost
+    best.save(path)
+    return best
 
 
 def _ramp_problem(sh: "_Shifts", target: str, name: str, intervals: int):
@@ -252,11 +271,14 @@ def solve_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, name
             return to.guess_from_reversed(problem, up)
 
         guesses.insert(0, ("reversed up-ramp", reversed_up))
-    sol = _solve_cached(problem, path, guesses, log)
+    # the ways out from both the simulation and the quasi-static guess, the better kept (measured: the forward
+    # ramp from the simulation guess converged to an objective 80x the quasi-static guess's); the ways back
+    # from the better way out reversed, the others only if that fails
+    sol = _solve_cached(problem, path, guesses, log, keep="best" if name == "up" else "first")
     reused = bool(getattr(sol, "reused", False))
     wall = time.perf_counter() - t0
     # what this ramp cost when it was solved: the stored solve's own times when reused (the compute ledger)
-    cost = float(sol.solve_time_s + sol.build_time_s) if reused else wall
+    cost = float(sol.problem.get("guess_solves_s", sol.solve_time_s + sol.build_time_s)) if reused else wall
     return {"target": target, "ramp": name, "file": str(path), "summary": sol.summary(), "log": log,
             "wall_time_s": wall, "reused": reused, "compute_s": cost}
 

@@ -69,7 +69,7 @@ def run_gain_search_stage(subject_dir: Path, settings: GainSearchSettings = Gain
     subject_dir = Path(subject_dir)
     spec = spec or spec_from_artifacts(subject_dir, subject_source(subject_dir))
     files = [Path(p) for p in (spec.joint_map_path, spec.activation_map_path) if p]
-    key = input_hash(GAIN_SCHEMA, 2, spec.identity(), [f.read_text() for f in files], dataclasses.asdict(settings))
+    key = input_hash(GAIN_SCHEMA, 3, spec.identity(), [f.read_text() for f in files], dataclasses.asdict(settings))
     path = subject_dir / "gains.json"
     old = reusable(path, key)
     if old is not None:

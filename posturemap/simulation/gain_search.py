@@ -125,8 +125,9 @@ def pattern_search(f_batch, x0, *, step: float = np.log(2.0), min_step: float = 
                 break                    # budget spent before the poll was complete: no contraction
             step *= 0.5
         history.append((it, evals, fx, step))
-    return SearchResult(x=x, f=fx, n_evaluations=evals, n_iterations=it, step=step, converged=step < min_step,
-                        history=history)
+    # converged: the step fell below min_step after at least one complete poll found no decrease
+    return SearchResult(x=x, f=fx, n_evaluations=evals, n_iterations=it, step=step,
+                        converged=step < min_step and it > 0, history=history)
 
 
 # --- Eq. 14 -------------------------------------------------------------------------------------------
@@ -253,7 +254,10 @@ def run_gain_search(spec: ProtocolSpec, settings: GainSearchSettings = GainSearc
     mean = UpperLimbGains.from_vector(np.mean([g.as_vector() for g in gains_c.values()], axis=0))
     obj = Objective(spec, w["W"], CONDITIONS, targets, executor=executor, symmetric=settings.symmetric)
     x0 = obj.x_of(mean)
-    res = pattern_search(obj, x0, step=settings.step / 2, min_step=settings.min_step, lower=np.full(obj.n, -bounds),
+    # the joint search starts from the mean at half the first step, but never below the convergence step: it
+    # must poll at least once (a start below min_step would stop at once and call the mean converged)
+    res = pattern_search(obj, x0, step=max(settings.step / 2, settings.min_step), min_step=settings.min_step,
+                         lower=np.full(obj.n, -bounds),
                          upper=np.full(obj.n, bounds), max_evaluations=settings.max_evaluations_joint,
                          batch=settings.batch)
     final = obj.gains(res.x)

@@ -42,6 +42,13 @@ def test_pattern_search_respects_bounds_and_budget():
         pattern_search(quadratic, np.zeros(3), max_evaluations=0)
 
 
+def test_a_search_started_below_its_convergence_step_is_not_converged():
+    res = pattern_search(quadratic, np.zeros(3), step=0.1, min_step=0.2, max_evaluations=100)
+    assert res.n_iterations == 0 and not res.converged          # no poll was made: nothing is known
+    res = pattern_search(quadratic, np.array([0.3, -0.7, 0.1]), step=0.25, min_step=0.2, max_evaluations=100)
+    assert res.converged and res.n_evaluations == 7              # one full poll without decrease, then stop
+
+
 def test_objective_maps_log_gains_symmetrically(spec):  # noqa: F811
     obj = Objective(spec, 1e-5, ("baseline",), ("forward",))
     assert obj.n == 6
@@ -69,6 +76,7 @@ def test_tiny_gain_search_runs_the_seeds_procedure(spec):  # noqa: F811
         pc = out["per_condition"][c]
         assert pc["n_evaluations"] <= 2 and pc["objective"] <= pc["objective_at_paper_gains"]
     assert out["joint"]["objective"] <= out["joint"]["objective_at_mean"]
+    assert out["joint"]["n_evaluations"] == 2                    # the joint search polls (at least min_step)
     g = UpperLimbGains.from_dict(out["final_gains"])
     assert np.all(g.KP > 0)
     # symmetric search: both shoulders share their gains

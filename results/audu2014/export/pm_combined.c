@@ -7,7 +7,7 @@
 enum { N = 18 };
 const char *const pm_combined_channel_names[N] = {"RMG", "RTA", "RVL", "RSM", "RAM", "RME", "RGM", "RES", "LMG", "LTA", "LVL", "LSM", "LAM", "LME", "LGM", "LES", "RSO", "LSO"};
 const double pm_combined_baseline_us[N] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-const char pm_combined_checksum[] = "e5937dc36cb7adcaebb2a52777880812133ddc2266a93d31f995bee090962631";
+const char pm_combined_checksum[] = "906b59e80e9ccc0788d1a090e7269418d4aeb4d633edafcb3b97e57f9c9b06f2";
 static const double PW_MIN[N] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
 static const double PW_MAX[N] = {250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0};
 static const double THR[N] = {20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0};
@@ -36,8 +36,8 @@ unsigned pm_combined_step(double com_x_m, double com_y_m, double acc_ap, double 
     pm_combined_ff_step(com_x_m, com_y_m, pw_us);
     d_ap = acc_ap - cmd_ap;
     d_ml = acc_ml - cmd_ml;
-    if (demand(d_ap, 0.6, 0.2675495301967925, 0.7, 1.3346004171528925) == 0.0
-        && demand(d_ml, 1.6, 0.33421187169510025, 0.7, 0.33421187169490674) == 0.0)
+    if (demand(d_ap, 0.6, 0.2675495301967941, 0.7, 1.334600417152889) == 0.0
+        && demand(d_ml, 1.6, 0.33421187169510175, 0.7, 0.334211871694906) == 0.0)
         return 0u;                                  /* inside the deadband: the feed-forward alone */
     pm_combined_fb_step(d_ap, d_ml, pw_fb);
     for (i = 0; i < N; ++i) {
