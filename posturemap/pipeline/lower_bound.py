@@ -57,7 +57,7 @@ from ..simulation.upper_limb import UpperLimbGains
 from .folders import locked, subject_source
 
 SCHEMA = "posturemap.lower_bound"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2          # 2: ramps out keep the best of two guesses, ramps back start reversed
 ENDPOINTS = ("least-effort", "posture-optimisation")
 MIRRORS = {"right": "left", "right_diagonal": "left_diagonal"}     # target -> its mirror image
 

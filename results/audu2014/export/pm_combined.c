@@ -7,7 +7,7 @@
 enum { N = 18 };
 const char *const pm_combined_channel_names[N] = {"RMG", "RTA", "RVL", "RSM", "RAM", "RME", "RGM", "RES", "LMG", "LTA", "LVL", "LSM", "LAM", "LME", "LGM", "LES", "RSO", "LSO"};
 const double pm_combined_baseline_us[N] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-const char pm_combined_checksum[] = "906b59e80e9ccc0788d1a090e7269418d4aeb4d633edafcb3b97e57f9c9b06f2";
+const char pm_combined_checksum[] = "8f86440b962200c6e29f571c880292f3d53722f442e74deb133f3d99821106fd";
 static const double PW_MIN[N] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
 static const double PW_MAX[N] = {250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0};
 static const double THR[N] = {20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0};
