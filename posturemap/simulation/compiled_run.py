@@ -127,14 +127,13 @@ def run_compiled(sim, controller, plan) -> dict:
         if not np.all(np.isfinite(x[:nz + nv])):
             failure, n_valid = failure_at(t, z, v, np.zeros(3), 0.0, np.inf), k
             break
-        checked = k % ce == 0                    # the step's start is checked here (else from its outputs below)
-        if checked:
+        checked = k % ce == 0                    # a controller update: the step's start is checked here (else
+        if checked:                              # from the step's outputs, below)
             com, vcom, _, _ = dyn.kinematics(z, v)
             failure = failure_at(t, z, v, com, com0_z, cfg.fall_drop)
             if failure:
                 n_valid = k
                 break
-        if k % ce == 0:
             obs_com = com + rng.normal(0.0, cfg.com_noise_std, 3) if cfg.com_noise_std > 0 else com
             u = controller.update(Observation(t=t, com=obs_com, com_velocity=vcom, q=dyn.q_from_z(z)))[plan.order]
             if not started:

@@ -17,6 +17,13 @@ keeps RK4's order on the floating base (rpy is singular only at 90 deg pitch, fa
 Explicit Euler is not offered: with the stiff constraint stabilisation it diverges (environment
 facts).
 
+Engines (``SimulationConfig.engine``).  ``"compiled"``: the whole step in C
+(:mod:`~posturemap.simulation.compiled_run`, :mod:`~posturemap.simulation.compiled_step`), one call per
+controller period; ``"pinocchio"``: this module's Python loop over Pinocchio's ``constraintDynamics``
+(any integrator and step); ``"auto"`` (default): the compiled engine where it applies and a C compiler
+exists, else the Pinocchio engine.  Both integrate the same body the same way (tested to 1e-9 m of CoM);
+``metrics["engine"]`` says which ran.
+
 Seams.  External loads and step observers (:class:`~posturemap.simulation.dynamics.ExternalLoad`,
 :class:`~posturemap.simulation.dynamics.StepLog`) are given to the constructor (``loads=``,
 ``observers=``) or to one :meth:`Simulator.run`; :meth:`Simulator.copy` and
