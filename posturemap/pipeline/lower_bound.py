@@ -35,7 +35,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import os
 import time
 from pathlib import Path
 
@@ -55,6 +54,7 @@ from ..simulation.protocol import TARGETS, ProtocolContext, spec_from_artifacts,
 from ..simulation.simulator import SimulationResult
 from ..simulation.upper_limb import UpperLimbGains
 from .folders import locked, subject_source
+from .ramp_solves import _solve_cached, ramp_costs
 
 SCHEMA = "posturemap.lower_bound"
 SCHEMA_VERSION = 2          # 2: ramps out keep the best of two guesses, ramps back start reversed
@@ -187,57 +187,6 @@ class _Shifts:
             except (to.TrajOptError, ValueError, KeyError):
                 pass
         return to.quasi_static_guess(problem)
-
-
-def _same_problem(stored: dict, problem) -> bool:
-    a = dict(stored)
-    a.pop("initial_guess", None)
-    a.pop("guess_solves_s", None)
-    return a == json.loads(to_json(problem.to_dict()))
-
-
-def _solve_cached(problem, path: Path, guesses, log: list, keep: str = "first") -> to.PostureShiftSolution:
-    """Solve, or reuse the stored solution of the same problem.  ``guesses``: (name, function) pairs, then the
-    quasi-static guess.  ``keep="first"``: try them in order until a solve converges; ``"best"``: solve from
-    every one and keep the converged solution of least objective (a small multistart: the NLP has local
-    optima).  A guess that cannot be made is skipped, saying why; every attempt goes into ``log`` and the
-    solution records the guess it came from."""
-    if keep not in ("first", "best"):
-        raise ValueError(f"keep must be 'first' or 'best', got {keep!r}")
-    if path.exists():
-        try:
-            old = to.PostureShiftSolution.load(path)
-            if _same_problem(old.problem, problem):
-                log.append(f"{path.name}: reused ({old.status})")
-                old.reused = True
-                return old
-        except (ValueError, KeyError, TypeError) as exc:
-            log.append(f"{path.name}: not reused ({exc}); solved again")
-    best, best_source, tried, spent = None, None, set(), 0.0
-    for name, make in [*guesses, ("quasi-static holds", lambda: to.quasi_static_guess(problem))]:
-        try:
-            guess = make()
-        except (to.TrajOptError, ValueError, KeyError, OSError) as exc:
-            log.append(f"{path.name}: no {name} guess ({exc})")
-            continue
-        source = guess["source"] if isinstance(guess, dict) else name
-        if source in tried:                 # (the simulation guess is quasi-static when there is no run)
-            continue
-        tried.add(source)
-        sol = to.solve_posture_shift(problem, guess)
-        spent += sol.solve_time_s + sol.build_time_s
-        log.append(f"{path.name}: {sol.status}, {sol.iterations} iterations, {sol.solve_time_s:.1f} s, objective "
-                   f"{sol.objective:.6g} (guess: {source})")
-        better = best is None or (sol.converged and (not best.converged or sol.objective < best.objective))
-        if better:
-            best, best_source = sol, source
-        if sol.converged and keep == "first":
-            break
-    if keep == "best" and len(tried) > 1:
-        log.append(f"{path.name}: kept the solution from the {best_source} guess")
-    best.problem = dict(best.problem, initial_guess=best_source, guess_solves_s=spent)   # what all attempts cost
-    best.save(path)
-    return best
 
 
 def _ramp_problem(sh: "_Shifts", target: str, name: str, intervals: int):
@@ -438,18 +387,6 @@ def _lower_bound_stage(subject_dir: Path, settings: LowerBoundSettings, schedule
               "wall_time_s": time.perf_counter() - t0}
     write_summary(path, report)
     return report
-
-
-def ramp_costs(first: dict, mesh: dict, workers) -> dict:
-    """What the ramps' solves cost: seconds solved in this run and seconds of reused solutions (their own
-    recorded solve times, summed over ramps), and the wall time the reused ones would take again on this
-    run's workers (their sum / the workers: an estimate, the compute ledger adds it to the stage's time)."""
-    tasks = list(first.values()) + list(mesh.values())
-    reused = [r.get("compute_s", 0.0) for r in tasks if r.get("reused")]
-    now = [r.get("compute_s", 0.0) for r in tasks if not r.get("reused") and not r.get("mirror_of")]
-    n = max(1, min(int(workers or os.cpu_count() or 1), max(1, len(reused))))
-    return {"solved_now_s": float(sum(now)), "reused_s": float(sum(reused)), "n_reused": len(reused),
-            "n_solved_now": len(now), "workers": n, "reused_wall_estimate_s": float(sum(reused)) / n}
 
 
 def _compose_target(sh: "_Shifts", settings: LowerBoundSettings, t: str, first: dict, mesh: dict) -> tuple[dict, dict]:
