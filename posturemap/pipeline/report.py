@@ -128,9 +128,15 @@ def run_summary(manifest: dict | None) -> str:
     if not manifest:
         return ""
     t = manifest["timings_s"]
-    return (f"Run: {manifest['created']}, commit `{manifest['git_commit']}`, configuration hash "
-            f"`{manifest['config_hash']}`; total {t.get('total', float('nan')):.1f} s "
-            "(" + ", ".join(f"{k} {v:.1f} s" for k, v in t.items() if k != "total") + ").")
+    out = (f"Run: {manifest['created']}, commit `{manifest['git_commit']}`, configuration hash "
+           f"`{manifest['config_hash']}`; total {t.get('total', float('nan')):.1f} s "
+           "(" + ", ".join(f"{k} {v:.1f} s" for k, v in t.items() if k != "total") + ").")
+    ledger = manifest.get("stage_compute_s") or {}
+    if ledger:              # a run that reused stages took little; the ledger says what the results cost
+        out += (f" What the current results cost to compute (the compute ledger, `stage_compute_s`): "
+                f"{manifest.get('stage_compute_total_s', sum(ledger.values())):.0f} s ("
+                + ", ".join(f"{k} {v:.0f} s" for k, v in ledger.items() if v >= 1.0) + ").")
+    return out
 
 
 def demote(md: str, levels: int = 3) -> list[str]:

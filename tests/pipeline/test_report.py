@@ -69,3 +69,14 @@ def test_markdown_subset():
     assert "<th>a</th><th>b</th>" in h and "<td>1</td><td>2</td>" in h
     assert "<li>one more</li><li>two</li>" in h
     assert "<p>2 * 3 = 6 and 4 * 5</p>" in markdown_to_html("2 * 3 = 6 and 4 * 5")
+
+
+def test_the_run_line_names_what_the_results_cost_from_the_ledger():
+    from posturemap.pipeline.report import run_summary
+    manifest = {"created": "t", "git_commit": "c", "config_hash": "h",
+                "timings_s": {"audu2014/gain_search": 0.1, "total": 0.5},
+                "stage_compute_s": {"audu2014/gain_search": 155.4, "export": 0.02}, "stage_compute_total_s": 155.42}
+    line = run_summary(manifest)
+    assert "total 0.5 s (audu2014/gain_search 0.1 s)" in line
+    assert "cost to compute" in line and "155 s (audu2014/gain_search 155 s)" in line and "export" not in line.split("cost")[1]
+    assert "ledger" not in run_summary({**manifest, "stage_compute_s": {}})
