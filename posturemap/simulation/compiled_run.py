@@ -58,13 +58,17 @@ def select_engine(sim, controller) -> str:
             raise ValueError("the compiled engine cannot run this simulation: " + "; ".join(why))
         return "pinocchio"
     ctrl_every = int(round(controller.update_period / cfg.upper_limb_period))
-    cs = compiled_step(sim.dynamics, ctrl_every, True if cfg.engine == "compiled" and cfg.compile is None
-                       else cfg.compile)
+    cs = compiled_step(sim.dynamics, ctrl_every, _compile_flag(cfg))
     if not cs.compiled:
         if cfg.engine == "compiled":
             raise CodegenError("the compiled engine needs a C compiler (compile=False or none found)")
         return "pinocchio"
     return "compiled"
+
+
+def _compile_flag(cfg) -> bool | None:
+    """engine="compiled" demands a compiled step (unless compile=False says never); "auto" compiles if it can."""
+    return True if cfg.engine == "compiled" and cfg.compile is None else cfg.compile
 
 
 def _parameters(sim, cs) -> tuple[np.ndarray, dict]:
@@ -88,7 +92,7 @@ def _parameters(sim, cs) -> tuple[np.ndarray, dict]:
 def run_compiled(sim, controller, plan) -> dict:
     """One run on the compiled engine; the same record and sums as the simulator's Pinocchio loop."""
     cfg, dyn, ul = sim.config, sim.dynamics, sim.upper_limb
-    cs = compiled_step(dyn, plan.ctrl_every, cfg.compile)
+    cs = compiled_step(dyn, plan.ctrl_every, _compile_flag(cfg))
     nz, nv, nm = dyn.nz, dyn.nv, dyn.nm
     n, T, ce = plan.n_ul, plan.T, plan.ctrl_every
     o = nz + nv + nm
