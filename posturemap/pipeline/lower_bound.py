@@ -10,9 +10,10 @@ protocol stage), ANN acceleration feedback (seed 000's controller in the same pr
 upper-limb gains) and the dynamic activation map fitted here -- as "percent of the possible
 reduction achieved" = 100 (E_UL alone - E) / (E_UL alone - E_optimal).
 
-Initial guesses.  A ramp out is solved from the posture follower's run of the same shift and from
-quasi-static holds, and the converged solution of least objective is kept (the NLP has local optima:
-the forward ramp from the simulation guess stopped at 80x the objective of the quasi-static one).  A
+Initial guesses.  A ramp out is solved from the posture follower's run of the same shift and, as a check
+within ``check_max_iter`` IPOPT iterations, from quasi-static holds -- two tasks on the executor -- and the
+converged solution of least objective is kept (the NLP has local optima: the forward ramp from the
+simulation guess stopped at 78x the objective of the quasi-static one).  A
 ramp back starts from its ramp out reversed in time (:func:`posturemap.trajopt.guess_from_reversed`),
 falling back to the simulation and quasi-static guesses only if that does not converge.  The log of
 every ramp says which guesses were tried and which solution was kept.
@@ -54,10 +55,10 @@ from ..simulation.protocol import TARGETS, ProtocolContext, spec_from_artifacts,
 from ..simulation.simulator import SimulationResult
 from ..simulation.upper_limb import UpperLimbGains
 from .folders import locked, subject_source
-from .ramp_solves import _solve_cached, ramp_costs
+from .ramp_solves import _solve_cached, pick_best, ramp_costs
 
 SCHEMA = "posturemap.lower_bound"
-SCHEMA_VERSION = 2          # 2: ramps out keep the best of two guesses, ramps back start reversed
+SCHEMA_VERSION = 3          # 2: ramps out keep the best of two guesses, ramps back start reversed; 3: candidates
 ENDPOINTS = ("least-effort", "posture-optimisation")
 MIRRORS = {"right": "left", "right_diagonal": "left_diagonal"}     # target -> its mirror image
 
@@ -84,8 +85,12 @@ class LowerBoundSettings:
     activation_weight: float = 0.0
     acceleration_weight: float = 1e-3
     force_rate_weight: float = 1e-3
+    check_max_iter: int = 300   # IPOPT iterations of a ramp out's quasi-static candidate (the check on the
+                                # simulation guess's optimum); measured 26 where it wins (forward)
 
     def __post_init__(self):
+        if not (isinstance(self.check_max_iter, int) and self.check_max_iter >= 1):
+            raise ValueError(f"check_max_iter must be a whole number >= 1, got {self.check_max_iter!r}")
         if not (isinstance(self.intervals, int) and 4 <= self.intervals <= 400):
             raise ValueError(f"intervals must be an integer in 4..400, got {self.intervals!r}")
         if self.endpoints not in ENDPOINTS:
@@ -199,9 +204,14 @@ def _ramp_start(sh: "_Shifts", name: str) -> float:
     return tm.stabilise if name == "up" else tm.stabilise + tm.ramp + tm.dwell
 
 
-def solve_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, name: str) -> dict:
-    """Worker entry point: one ramp (``name`` "up" or "back") of a target's shift on the first mesh, from the
-    posture follower's run of the same shift (cached as ``<target>_<name>_N<intervals>.json``)."""
+UP_GUESSES = ("simulation", "quasi-static")
+
+
+def solve_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, name: str, guess: str | None = None) -> dict:
+    """Worker entry point: one ramp (``name`` "up" or "back") of a target's shift on the first mesh (cached as
+    ``<target>_<name>_N<intervals>.json``).  ``guess`` (ramps out): solve from that one guess only, as a
+    candidate (``<target>_up_N<intervals>.<guess>.json``; :func:`~posturemap.pipeline.ramp_solves.pick_best`
+    keeps the better) -- the quasi-static one within ``settings.check_max_iter`` iterations."""
     t0 = time.perf_counter()
     sh = _Shifts.get(subject_dir, settings)
     out = Path(subject_dir) / "trajopt" / settings.endpoints
@@ -209,6 +219,15 @@ def solve_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, name
     problem = _ramp_problem(sh, target, name, settings.intervals)
     path = out / f"{target}_{name}_N{settings.intervals}.json"
     log: list = []
+    if guess is not None:
+        if name != "up" or guess not in UP_GUESSES:
+            raise ValueError(f"candidate guesses are for ramps out, one of {UP_GUESSES}; got {name!r}, {guess!r}")
+        path = out / f"{target}_up_N{settings.intervals}.{guess}.json"
+        make = ((lambda: sh.guess(problem, _ramp_start(sh, name))) if guess == "simulation"
+                else (lambda: to.quasi_static_guess(problem)))
+        opts = {"max_iter": settings.check_max_iter} if guess == "quasi-static" else None
+        sol = _solve_cached(problem, path, [(guess, make)], log, fallback=False, ipopt_options=opts)
+        return _ramp_record(target, name, path, sol, log, t0)
     guesses = [("simulation", lambda: sh.guess(problem, _ramp_start(sh, name)))]
     if name == "back":          # the way out reversed first: far fewer iterations (guess_from_reversed)
         up_path = out / f"{target}_up_N{settings.intervals}.json"
@@ -220,10 +239,13 @@ def solve_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, name
             return to.guess_from_reversed(problem, up)
 
         guesses.insert(0, ("reversed up-ramp", reversed_up))
-    # the ways out from both the simulation and the quasi-static guess, the better kept (measured: the forward
-    # ramp from the simulation guess converged to an objective 80x the quasi-static guess's); the ways back
-    # from the better way out reversed, the others only if that fails
+    # the ways back from the better way out reversed, the others only if that fails (the ways out come from
+    # candidate solves, _solve_ramps)
     sol = _solve_cached(problem, path, guesses, log, keep="best" if name == "up" else "first")
+    return _ramp_record(target, name, path, sol, log, t0)
+
+
+def _ramp_record(target, name, path, sol, log, t0) -> dict:
     reused = bool(getattr(sol, "reused", False))
     wall = time.perf_counter() - t0
     # what this ramp cost when it was solved: the stored solve's own times when reused (the compute ledger)
@@ -480,11 +502,15 @@ def _solve_ramps(subject_dir, settings, targets, scheduler, workers) -> tuple[di
     if not ramps:
         return {}, {}
     with make_executor(scheduler, workers, label="trajectory optimisation") as ex:
-        # the ramps out first; each ramp back once its way out is solved (it starts from the reversed way out)
-        ups = {t: ex.submit(solve_ramp, str(subject_dir), settings, t, "up") for t in targets}
+        # the ramps out first, each from the simulation and the quasi-static guess as separate tasks (measured:
+        # forward, the simulation guess converged to an objective 78x the quasi-static one's), the better kept;
+        # each ramp back once its way out is chosen (it starts from the reversed way out)
+        out = Path(subject_dir) / "trajopt" / settings.endpoints
+        cands = {t: [ex.submit(solve_ramp, str(subject_dir), settings, t, "up", g) for g in UP_GUESSES]
+                 for t in targets}
         first, backs = {}, {}
-        for t, f in ups.items():
-            first[(t, "up")] = f.result()
+        for t, fs in cands.items():
+            first[(t, "up")] = pick_best([f.result() for f in fs], out / f"{t}_up_N{settings.intervals}.json")
             backs[t] = ex.submit(solve_ramp, str(subject_dir), settings, t, "back")
         for t, f in backs.items():
             first[(t, "back")] = f.result()

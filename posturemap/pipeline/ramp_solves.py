@@ -22,12 +22,14 @@ def _same_problem(stored: dict, problem) -> bool:
     return a == json.loads(to_json(problem.to_dict()))
 
 
-def _solve_cached(problem, path: Path, guesses, log: list, keep: str = "first") -> to.PostureShiftSolution:
+def _solve_cached(problem, path: Path, guesses, log: list, keep: str = "first", fallback: bool = True,
+                  ipopt_options: dict | None = None) -> to.PostureShiftSolution:
     """Solve, or reuse the stored solution of the same problem.  ``guesses``: (name, function) pairs, then the
     quasi-static guess.  ``keep="first"``: try them in order until a solve converges; ``"best"``: solve from
     every one and keep the converged solution of least objective (a small multistart: the NLP has local
     optima).  A guess that cannot be made is skipped, saying why; every attempt goes into ``log`` and the
-    solution records the guess it came from."""
+    solution records the guess it came from.  ``fallback=False``: no quasi-static guess after the given ones;
+    ``ipopt_options``: for every solve (e.g. an iteration budget)."""
     if keep not in ("first", "best"):
         raise ValueError(f"keep must be 'first' or 'best', got {keep!r}")
     if path.exists():
@@ -40,7 +42,8 @@ def _solve_cached(problem, path: Path, guesses, log: list, keep: str = "first") 
         except (ValueError, KeyError, TypeError) as exc:
             log.append(f"{path.name}: not reused ({exc}); solved again")
     best, best_source, tried, spent = None, None, set(), 0.0
-    for name, make in [*guesses, ("quasi-static holds", lambda: to.quasi_static_guess(problem))]:
+    last = [("quasi-static holds", lambda: to.quasi_static_guess(problem))] if fallback else []
+    for name, make in [*guesses, *last]:
         try:
             guess = make()
         except (to.TrajOptError, ValueError, KeyError, OSError) as exc:
@@ -50,7 +53,7 @@ def _solve_cached(problem, path: Path, guesses, log: list, keep: str = "first") 
         if source in tried:                 # (the simulation guess is quasi-static when there is no run)
             continue
         tried.add(source)
-        sol = to.solve_posture_shift(problem, guess)
+        sol = to.solve_posture_shift(problem, guess, ipopt_options=ipopt_options)
         spent += sol.solve_time_s + sol.build_time_s
         log.append(f"{path.name}: {sol.status}, {sol.iterations} iterations, {sol.solve_time_s:.1f} s, objective "
                    f"{sol.objective:.6g} (guess: {source})")
@@ -59,6 +62,8 @@ def _solve_cached(problem, path: Path, guesses, log: list, keep: str = "first") 
             best, best_source = sol, source
         if sol.converged and keep == "first":
             break
+    if best is None:
+        raise to.TrajOptError(f"{path.name}: no initial guess could be made")
     if keep == "best" and len(tried) > 1:
         log.append(f"{path.name}: kept the solution from the {best_source} guess")
     best.problem = dict(best.problem, initial_guess=best_source, guess_solves_s=spent)   # what all attempts cost
@@ -78,4 +83,22 @@ def ramp_costs(first: dict, mesh: dict, workers) -> dict:
             "n_solved_now": len(now), "workers": n, "reused_wall_estimate_s": float(sum(reused)) / n}
 
 
-__all__ = ["ramp_costs"]
+def pick_best(candidates: list[dict], path: Path) -> dict:
+    """Of the candidate solves of one ramp (each :func:`solve_ramp`-style record of one guess), keep the converged
+    one of least objective (else the first) as ``path``; the record says what all of them cost and logs the choice."""
+    sols = [to.PostureShiftSolution.load(c["file"]) for c in candidates]
+    order = sorted(range(len(sols)), key=lambda i: (not sols[i].converged, sols[i].objective))
+    k = order[0]
+    best = sols[k]
+    cost = float(sum(c["compute_s"] for c in candidates))
+    best.problem = dict(best.problem, guess_solves_s=cost)
+    best.save(path)
+    log = [line for c in candidates for line in c["log"]]
+    log.append(f"{path.name}: kept the solution from the {best.problem.get('initial_guess')} guess "
+               f"(objective {best.objective:.6g}; candidates {', '.join(f'{s.objective:.6g}' for s in sols)})")
+    return {"target": candidates[k]["target"], "ramp": candidates[k]["ramp"], "file": str(path),
+            "summary": best.summary(), "log": log, "wall_time_s": float(sum(c["wall_time_s"] for c in candidates)),
+            "reused": all(c["reused"] for c in candidates), "compute_s": cost}
+
+
+__all__ = ["pick_best", "ramp_costs"]

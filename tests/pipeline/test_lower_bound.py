@@ -26,6 +26,7 @@ def test_settings_from_the_shipped_study():
 
 
 @pytest.mark.parametrize("kw, msg", [({"intervals": 2}, "intervals"), ({"endpoints": "grid"}, "endpoints"),
+                                     ({"check_max_iter": 0}, "check_max_iter"),
                                      ({"targets": ("up",)}, "targets"), ({"targets": ()}, "targets"),
                                      ({"refine_rounds": -1}, "refine_rounds"), ({"mesh_threshold": 0.0}, "mesh_threshold"),
                                      ({"max_intervals": 10}, "max_intervals"), ({"com_tracking": "x"}, "com_tracking"),

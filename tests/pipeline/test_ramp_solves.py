@@ -14,7 +14,7 @@ def test_a_ramp_tries_its_guesses_in_order_and_records_the_one_that_converged(tm
         def save(self, path):
             self.saved = path
 
-    monkeypatch.setattr(rs.to, "solve_posture_shift", lambda problem, guess: Fake(guess["source"]))
+    monkeypatch.setattr(rs.to, "solve_posture_shift", lambda problem, guess, ipopt_options=None: Fake(guess["source"]))
 
     def no_way_out():
         raise rs.to.TrajOptError("the way out did not converge")
@@ -40,7 +40,7 @@ def test_the_best_of_several_guesses_is_kept(tmp_path, monkeypatch):
         def save(self, path):
             pass
 
-    monkeypatch.setattr(rs.to, "solve_posture_shift", lambda problem, guess: Fake(guess["source"]))
+    monkeypatch.setattr(rs.to, "solve_posture_shift", lambda problem, guess, ipopt_options=None: Fake(guess["source"]))
     monkeypatch.setattr(rs.to, "quasi_static_guess", lambda problem: {"source": "quasi-static holds"})
     log = []
     sol = rs._solve_cached(None, tmp_path / "r.json", [("other", lambda: {"source": "other"}),
@@ -51,3 +51,55 @@ def test_the_best_of_several_guesses_is_kept(tmp_path, monkeypatch):
     assert sol.problem["guess_solves_s"] == 3.0 and "kept the solution from the quasi-static holds guess" in log[-1]
     with pytest.raises(ValueError, match="keep"):
         rs._solve_cached(None, tmp_path / "r.json", [], [], keep="any")
+
+
+def test_the_better_candidate_is_kept_with_what_both_cost(tmp_path, monkeypatch):
+    saved = {}
+
+    class Sol:
+        def __init__(self, converged, objective, guess):
+            self.converged, self.objective, self.problem = converged, objective, {"initial_guess": guess}
+
+        def save(self, path):
+            saved[path] = self
+
+        def summary(self):
+            return {"objective": self.objective, "converged": self.converged}
+
+    sols = {"a.json": Sol(True, 2.25, "simulation"), "b.json": Sol(True, 0.029, "quasi-static holds"),
+            "c.json": Sol(False, 0.001, "other")}
+    monkeypatch.setattr(rs.to.PostureShiftSolution, "load", staticmethod(lambda f: sols[f]))
+    rec = lambda f, c, r: {"target": "forward", "ramp": "up", "file": f, "log": [f"{f} solved"], "compute_s": c,
+                           "wall_time_s": c, "reused": r}
+    out = rs.pick_best([rec("a.json", 130.0, False), rec("b.json", 7.0, True), rec("c.json", 1.0, False)],
+                       tmp_path / "forward_up.json")
+    kept = saved[tmp_path / "forward_up.json"]
+    assert kept is sols["b.json"] and kept.problem["guess_solves_s"] == 138.0     # unconverged never kept
+    assert out["compute_s"] == 138.0 and not out["reused"] and out["file"] == str(tmp_path / "forward_up.json")
+    assert "kept the solution from the quasi-static holds guess" in out["log"][-1] and len(out["log"]) == 4
+
+
+def test_a_candidate_solves_from_its_one_guess_within_its_budget(tmp_path, monkeypatch):
+    seen = []
+
+    class Fake:
+        converged, status, iterations, solve_time_s, build_time_s, objective = False, "Maximum_Iterations_Exceeded", 3, 1.0, 0.0, 5.0
+
+        def __init__(self):
+            self.problem = {}
+
+        def save(self, path):
+            pass
+
+    def solve(problem, guess, ipopt_options=None):
+        seen.append((guess["source"], ipopt_options))
+        return Fake()
+
+    monkeypatch.setattr(rs.to, "solve_posture_shift", solve)
+    log = []
+    sol = rs._solve_cached(None, tmp_path / "c.json", [("quasi-static", lambda: {"source": "quasi-static"})], log,
+                           fallback=False, ipopt_options={"max_iter": 3})
+    assert seen == [("quasi-static", {"max_iter": 3})] and not sol.converged      # no fallback attempt
+    assert sol.problem["initial_guess"] == "quasi-static" and len(log) == 1
+    with pytest.raises(rs.to.TrajOptError, match="no initial guess"):
+        rs._solve_cached(None, tmp_path / "d.json", [], [], fallback=False)
