@@ -96,18 +96,25 @@ def _forward(theta, Xn, n_out):
 
 
 def _normal_equations(theta, Xn, Yn, n_out):
-    """(J'J, J'e, SSE) of the residuals e = net(X) - Y, exactly, without forming J."""
+    """(J'J, J'e, SSE) of the residuals e = net(X) - Y, exactly, without forming J.
+
+    ``Xn`` (2, N), ``Yn`` (O, N); fastest when their transposes are C-contiguous (:func:`_train` passes them so:
+    every product below then runs over contiguous (N, .) arrays)."""
     W1, b1, W2, b2 = _unpack(theta, n_out)
-    N = Xn.shape[1]
-    H, Y = _forward(theta, Xn, n_out)
-    E = Y - Yn.T                                           # (N, O)
+    N, S = Xn.shape[1], N_HIDDEN
+    XT = Xn.T                                              # (N, 2)
+    G = np.empty((N, 4 * S + 1))                           # [Z, H, 1], Z[:, (k, i)] = d_k u_i with u = [x, 1]
+    H = np.tanh(XT @ W1.T + b1)                            # (N, 18)
+    G[:, 3 * S:4 * S] = H
+    G[:, 4 * S] = 1.0
+    E = H @ W2.T + b2
+    E -= Yn.T                                              # (N, O)
     D = 1.0 - H * H                                        # (N, 18)
-    U = np.hstack([Xn.T, np.ones((N, 1))])                 # (N, 3): [x, 1]
-    Phi = np.hstack([H, np.ones((N, 1))])                  # (N, 19): [h, 1]
-    S = N_HIDDEN
-    Z = (D[:, :, None] * U[:, None, :]).reshape(N, S * 3)  # d_k u_i, (k, i) with i fastest
-    G = np.hstack([Z, Phi])
-    GG = G.T @ G                                           # one product gives Z'Z, Z'Phi and Phi'Phi
+    U = np.empty((N, 3))
+    U[:, 0:2] = XT
+    U[:, 2] = 1.0
+    np.multiply(D[:, :, None], U[:, None, :], out=G[:, :3 * S].reshape(N, S, 3))   # into G (a view: else the FD test fails)
+    GG = G.T @ G                                           # one product gives Z'Z, Z'Phi and Phi'Phi (Phi = [h, 1])
     ZZ, ZPhi, PhiPhi = GG[:3 * S, :3 * S], GG[:3 * S, 3 * S:], GG[3 * S:, 3 * S:]
     C = W2.T @ W2                                          # (18, 18)
     JhJh = ZZ * np.kron(C, np.ones((3, 3)))                # (54, 54) in (k, i) order
@@ -116,12 +123,13 @@ def _normal_equations(theta, Xn, Yn, n_out):
     cross = (w2k.T[:, :, None] * ZPhi[:, None, :]).reshape(S * 3, n_out * (S + 1))
     JoJo = np.kron(np.eye(n_out), PhiPhi)
     JtJ_kin = np.block([[JhJh, cross], [cross.T, JoJo]])
-    Jh_e = (((E @ W2) * D).T @ U).reshape(-1)             # (18, 3) in (k, i) order
-    Jo_e = (Phi.T @ E).T.reshape(-1)                       # (O, 19) rows: [W2[o, :], b2[o]]
+    M = (E @ W2) * D                                       # (N, 18)
+    Jh_e = (M.T @ U).reshape(-1)                           # (18, 3) in (k, i) order
+    Jo_e = np.concatenate([H.T @ E, E.sum(axis=0)[None, :]], axis=0).T.reshape(-1)   # (O, 19): [W2[o, :], b2[o]]
     Jte_kin = np.r_[Jh_e, Jo_e]
     # reorder from (hidden (k, i), output (o, [k'', 1])) to theta = [W1 (k, i<2), b1, W2 (o, k), b2]
     perm = _theta_order(n_out)
-    return JtJ_kin[np.ix_(perm, perm)], Jte_kin[perm], float(np.sum(E * E))
+    return JtJ_kin[np.ix_(perm, perm)], Jte_kin[perm], float(np.einsum("ij,ij->", E, E))
 
 
 def _theta_order(n_out):
@@ -325,18 +333,30 @@ def _train(X, Y, output_names, settings, polygon, metadata) -> AnnMap:
     Xn, Yn = mapminmax_apply(X, x_min, x_max), mapminmax_apply(Y, y_min, y_max)
     theta = _initial_theta(O, rng)
 
-    def mse(th, idx):
-        return float(np.mean((_forward(th, Xn[:, idx], O)[1] - Yn[:, idx].T) ** 2))
+    def subset(idx):
+        """(inputs (2, n), targets (O, n)) of a subset, their transposes C-contiguous (:func:`_normal_equations`)."""
+        return np.ascontiguousarray(Xn[:, idx].T).T, np.ascontiguousarray(Yn[:, idx].T).T
+
+    data = {"train": subset(tr), "validation": subset(va), "test": subset(te)}
+
+    def sse_of(th, part):
+        x, y = data[part]
+        e = _forward(th, x, O)[1]
+        e -= y.T
+        return float(np.einsum("ij,ij->", e, e))
+
+    def mse(th, part):
+        return sse_of(th, part) / data[part][1].size
 
     mu = settings.mu
-    best_val, best_theta, best_epoch, fails = mse(theta, va), theta.copy(), 0, 0
+    best_val, best_theta, best_epoch, fails = mse(theta, "validation"), theta.copy(), 0, 0
     stop, epoch = "max_epochs", 0
     I = np.eye(theta.size)
     history_train, history_val = [], []
     bar = progress.Bar("ANN training", settings.max_epochs, "epoch")      # early stopping closes it short
     for epoch in range(1, settings.max_epochs + 1):
         bar.update()
-        JtJ, Jte, sse = _normal_equations(theta, Xn[:, tr], Yn[:, tr], O)
+        JtJ, Jte, sse = _normal_equations(theta, *data["train"], O)
         if np.max(np.abs(2 * Jte)) < settings.min_grad:
             stop = "min_grad"
             break
@@ -349,7 +369,7 @@ def _train(X, Y, output_names, settings, polygon, metadata) -> AnnMap:
                     break
                 continue
             cand = theta + step
-            if np.sum((_forward(cand, Xn[:, tr], O)[1] - Yn[:, tr].T) ** 2) < sse:
+            if sse_of(cand, "train") < sse:
                 theta, mu = cand, max(mu * settings.mu_dec, 1e-20)
                 break
             mu *= settings.mu_inc
@@ -358,8 +378,8 @@ def _train(X, Y, output_names, settings, polygon, metadata) -> AnnMap:
         if mu > settings.mu_max:
             stop = "mu_max"
             break
-        v = mse(theta, va)
-        history_train.append(sse / Yn[:, tr].size)
+        v = mse(theta, "validation")
+        history_train.append(sse / data["train"][1].size)
         history_val.append(v)
         if v < best_val:
             best_val, best_theta, best_epoch, fails = v, theta.copy(), epoch, 0
@@ -379,7 +399,8 @@ def _train(X, Y, output_names, settings, polygon, metadata) -> AnnMap:
         "algorithm": "Levenberg-Marquardt (Hagan & Menhaj 1994), exact J'J, early stopping on validation",
         "settings": dataclasses.asdict(settings), "epochs_run": epoch, "best_epoch": best_epoch, "stop": stop,
         "n_points": int(X.shape[1]), "n_train": int(tr.size), "n_validation": int(va.size), "n_test": int(te.size),
-        "mse_normalised": {"train": mse(theta, tr), "validation": mse(theta, va), "test": mse(theta, te)},
+        "mse_normalised": {"train": mse(theta, "train"), "validation": mse(theta, "validation"),
+                           "test": mse(theta, "test")},
         "output_error_W": {"mean": float(err.mean()), "sd": float(err.std(ddof=1)),
                            "max_abs": float(np.abs(err).max()),
                            "test_rmse": float(np.sqrt(np.mean(err[te] ** 2)))},

@@ -55,7 +55,7 @@ from ..simulation.protocol import TARGETS, ProtocolContext, spec_from_artifacts,
 from ..simulation.simulator import SimulationResult
 from ..simulation.upper_limb import UpperLimbGains
 from .folders import locked, subject_source
-from .ramp_solves import _solve_cached, pick_best, ramp_costs
+from .ramp_solves import _solve_cached, pick_best, ramp_costs, solver_options
 
 SCHEMA = "posturemap.lower_bound"
 SCHEMA_VERSION = 3          # 2: ramps out keep the best of two guesses, ramps back start reversed; 3: candidates
@@ -267,7 +267,7 @@ def refine_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, nam
     path = out / f"{target}_{name}_N{settings.intervals}_mesh.json"
     want = {"problem": json.loads(to_json(problem.to_dict())), "first_objective": first.objective,
             "threshold": settings.mesh_threshold, "max_rounds": settings.refine_rounds,
-            "max_intervals": settings.max_intervals, "version": 1}
+            "max_intervals": settings.max_intervals, "solver_options": solver_options(), "version": 1}
     if path.exists():
         try:
             old = read_verified_json(path)

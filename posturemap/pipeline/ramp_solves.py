@@ -15,11 +15,18 @@ from .. import trajopt as to
 from ..infra.artifacts import to_json
 
 
-def _same_problem(stored: dict, problem) -> bool:
+def solver_options(ipopt_options: dict | None = None) -> dict:
+    """The IPOPT options a ramp is solved with (the defaults and ``ipopt_options``), as stored with its solution:
+    another pivot order or tolerance finds another iterate path and can end in another local optimum."""
+    return json.loads(to_json({**to.IPOPT_DEFAULTS, **(ipopt_options or {})}))
+
+
+def _same_problem(stored: dict, problem, ipopt_options: dict | None = None) -> bool:
     a = dict(stored)
     a.pop("initial_guess", None)
     a.pop("guess_solves_s", None)
-    return a == json.loads(to_json(problem.to_dict()))
+    options = a.pop("solver_options", None)
+    return a == json.loads(to_json(problem.to_dict())) and options == solver_options(ipopt_options)
 
 
 def _solve_cached(problem, path: Path, guesses, log: list, keep: str = "first", fallback: bool = True,
@@ -35,7 +42,7 @@ def _solve_cached(problem, path: Path, guesses, log: list, keep: str = "first", 
     if path.exists():
         try:
             old = to.PostureShiftSolution.load(path)
-            if _same_problem(old.problem, problem):
+            if _same_problem(old.problem, problem, ipopt_options):
                 log.append(f"{path.name}: reused ({old.status})")
                 old.reused = True
                 return old
@@ -66,7 +73,8 @@ def _solve_cached(problem, path: Path, guesses, log: list, keep: str = "first", 
         raise to.TrajOptError(f"{path.name}: no initial guess could be made")
     if keep == "best" and len(tried) > 1:
         log.append(f"{path.name}: kept the solution from the {best_source} guess")
-    best.problem = dict(best.problem, initial_guess=best_source, guess_solves_s=spent)   # what all attempts cost
+    best.problem = dict(best.problem, initial_guess=best_source, guess_solves_s=spent,   # what all attempts cost
+                        solver_options=solver_options(ipopt_options))
     best.save(path)
     return best
 
@@ -101,4 +109,4 @@ def pick_best(candidates: list[dict], path: Path) -> dict:
             "reused": all(c["reused"] for c in candidates), "compute_s": cost}
 
 
-__all__ = ["pick_best", "ramp_costs"]
+__all__ = ["pick_best", "ramp_costs", "solver_options"]

@@ -19,8 +19,12 @@ from .solution import PostureShiftSolution, _make_solution
 from .transcription import _nlp_for, _quadrature
 
 
+# mumps_pivot_order 5 = METIS nested dissection (default 7 = MUMPS's automatic choice).  Measured on the six
+# 40-interval ramps out of seed 002's protocol (issue 16): 1095 IPOPT iterations in all against 1819, the
+# KKT solves 3.4x faster per iteration, and the left and left-diagonal ramps reached lower optima (0.14136
+# against 0.14401, 0.06445 against 0.06919): the pivoting changes the iterates' rounding, hence the path.
 IPOPT_DEFAULTS = {
-    "print_level": 0, "sb": "yes", "linear_solver": "mumps", "mu_strategy": "adaptive",
+    "print_level": 0, "sb": "yes", "linear_solver": "mumps", "mumps_pivot_order": 5, "mu_strategy": "adaptive",
     "tol": 1e-4, "constr_viol_tol": 1e-6, "acceptable_tol": 1e-3, "acceptable_constr_viol_tol": 1e-6,
     "acceptable_iter": 10, "max_iter": 1000, "nlp_scaling_method": "gradient-based",
 }

@@ -103,3 +103,45 @@ def test_a_candidate_solves_from_its_one_guess_within_its_budget(tmp_path, monke
     assert sol.problem["initial_guess"] == "quasi-static" and len(log) == 1
     with pytest.raises(rs.to.TrajOptError, match="no initial guess"):
         rs._solve_cached(None, tmp_path / "d.json", [], [], fallback=False)
+
+
+def test_a_stored_ramp_solved_with_other_ipopt_options_is_solved_again(tmp_path, monkeypatch):
+    """Another pivot order or tolerance takes another iterate path (measured: other local optima), so the stored
+    solution is reused only for the same problem AND the same solver options."""
+    problem_dict = {"label": "x up", "n_intervals": 4}
+
+    class Problem:
+        def to_dict(self):
+            return dict(problem_dict)
+
+    class Stored:
+        status, converged = "Solve_Succeeded", True
+
+        def __init__(self, options):
+            self.problem = {**problem_dict, "initial_guess": "simulation", "guess_solves_s": 1.0,
+                            "solver_options": options}
+
+    solved = []
+
+    class Fresh:
+        converged, status, iterations, solve_time_s, build_time_s, objective = True, "s", 2, 0.25, 0.0, 1.0
+
+        def __init__(self):
+            self.problem = dict(problem_dict)
+
+        def save(self, path):
+            pass
+
+    monkeypatch.setattr(rs.to.PostureShiftSolution, "load", staticmethod(lambda path: stored))
+    monkeypatch.setattr(rs.to, "solve_posture_shift",
+                        lambda problem, guess, ipopt_options=None: solved.append(ipopt_options) or Fresh())
+    path = tmp_path / "r.json"
+    path.write_text("{}")
+    stored = Stored(rs.solver_options())
+    log = []
+    assert rs._solve_cached(Problem(), path, [("simulation", lambda: {"source": "simulation"})], log) is stored
+    assert "reused" in log[0] and not solved
+    stored = Stored({**rs.solver_options(), "mumps_pivot_order": 7})
+    sol = rs._solve_cached(Problem(), path, [("simulation", lambda: {"source": "simulation"})], log)
+    assert solved == [None] and sol.problem["solver_options"] == rs.solver_options()
+    assert rs.solver_options({"max_iter": 300})["max_iter"] == 300 != rs.solver_options()["max_iter"]
