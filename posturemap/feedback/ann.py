@@ -113,7 +113,8 @@ def _normal_equations(theta, Xn, Yn, n_out):
     U = np.empty((N, 3))
     U[:, 0:2] = XT
     U[:, 2] = 1.0
-    np.multiply(D[:, :, None], U[:, None, :], out=G[:, :3 * S].reshape(N, S, 3))   # into G (a view: else the FD test fails)
+    # written into G through a view (were it a copy, G would keep garbage and the finite-difference test fail)
+    np.multiply(D[:, :, None], U[:, None, :], out=G[:, :3 * S].reshape(N, S, 3))
     GG = G.T @ G                                           # one product gives Z'Z, Z'Phi and Phi'Phi (Phi = [h, 1])
     ZZ, ZPhi, PhiPhi = GG[:3 * S, :3 * S], GG[:3 * S, 3 * S:], GG[3 * S:, 3 * S:]
     C = W2.T @ W2                                          # (18, 18)
