@@ -208,6 +208,13 @@ class PolynomialMap:
 
     def evaluate(self, x, y, *, extrapolate: bool = False, clip=None) -> np.ndarray:
         """Outputs at CoM (x, y): shape (n_outputs,) for scalars, else (n_points, n_outputs)."""
+        if np.ndim(x) == 0 and np.ndim(y) == 0:
+            # one point (a controller's query, 600 per simulated 30 s): the same products in the same order in
+            # Python floats, bit-identical to the batched path and ~10x faster; bad points take the path below,
+            # which names the problem
+            xf, yf = float(x), float(y)
+            if math.isfinite(xf) and math.isfinite(yf) and (extrapolate or self._inside(xf, yf)):
+                return self._evaluate_point(xf, yf, clip)
         xa, ya = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
         scalar = xa.ndim == 0 and ya.ndim == 0
         try:
@@ -246,6 +253,26 @@ class PolynomialMap:
                 raise ValueError(f"clip lower bound {lo} exceeds upper bound {hi}")
             res = np.clip(res, lo, hi)
         return res[0] if scalar else res
+
+    def _inside(self, x: float, y: float) -> bool:
+        dm = self.domain
+        return (dm["x_min"] - DOMAIN_TOL <= x <= dm["x_max"] + DOMAIN_TOL
+                and dm["y_min"] - DOMAIN_TOL <= y <= dm["y_max"] + DOMAIN_TOL)
+
+    def _evaluate_point(self, x: float, y: float, clip) -> np.ndarray:
+        xp, yp = [1.0], [1.0]                   # repeated multiplication, as _powers
+        for _ in range(self.degree):
+            xp.append(xp[-1] * x)
+            yp.append(yp[-1] * y)
+        res = np.zeros(self.n_outputs)
+        for j, (px, py) in enumerate(basis_terms(self.degree)):
+            res += (xp[px] * yp[py]) * self.coefficients[:, j]
+        if clip is not None:
+            lo, hi = clip
+            if lo > hi:
+                raise ValueError(f"clip lower bound {lo} exceeds upper bound {hi}")
+            res = np.clip(res, lo, hi)
+        return res
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready payload (schema v1, without checksum); NaN stats become null."""

@@ -142,6 +142,25 @@ def test_evaluate_shapes_and_domain():
         m.evaluate(0.0, np.inf, extrapolate=True)
 
 
+@pytest.mark.parametrize("degree", [0, 1, 3, 5])
+def test_one_point_queries_equal_the_batched_path_bit_for_bit(degree):
+    """A scalar query takes a fast path (Python floats); it must give the batched path's bits, clipped or not,
+    extrapolated or not, and on integer or numpy-scalar input."""
+    m = _fitted(degree, n_out=4)
+    x, y = _grid()                    # the fitted points: inside the domain
+    x, y = x[:40], y[:40]
+    batched = m.evaluate(x, y)
+    clipped = m.evaluate(x, y, clip=(-0.5, 0.5))
+    for i in range(x.size):
+        assert np.array_equal(m.evaluate(x[i], y[i]), batched[i])
+        assert np.array_equal(m.evaluate(np.float64(x[i]), float(y[i]), clip=(-0.5, 0.5)), clipped[i])
+    far = m.evaluate([0.5], [-0.4], extrapolate=True)[0]
+    assert np.array_equal(m.evaluate(0.5, -0.4, extrapolate=True), far)
+    assert np.array_equal(m.evaluate(0, 0), m.evaluate([0.0], [0.0])[0])
+    with pytest.raises(ValueError, match="exceeds upper bound"):
+        m.evaluate(0.0, 0.0, clip=(1.0, 0.0))
+
+
 def test_clip():
     m = _fitted(2)
     x, y = _grid()
