@@ -238,7 +238,9 @@ class ReachingArm:
 
     def force(self, t: float) -> np.ndarray:
         """Force on the body at the hand (ground frame, N)."""
-        _, vel, acc, carry, moving = self.hand(t)
+        return self._force(*self.hand(t)[1:])
+
+    def _force(self, vel, acc, carry, moving) -> np.ndarray:
         f = -self.arm_mass * acc
         if not moving:
             return f
@@ -252,11 +254,11 @@ class ReachingArm:
         return f
 
     def generalized_force(self, t, q, dyn) -> np.ndarray:
-        f = self.force(t)
+        pos, *motion = self.hand(t)             # once per step (the simulator asks at every step)
+        f = self._force(*motion)
         if not f.any():
             return np.zeros(dyn.nv)
-        p = self.hand_rest + self.hand(t)[0]
-        return dyn.point_jacobian(q, "torso", p).T @ f
+        return dyn.point_jacobian(q, "torso", self.hand_rest + pos).T @ f
 
     def com_correction(self, t) -> np.ndarray:
         """Whole-body CoM acceleration added by the moving arm (m/s^2): m_arm a_hand / M."""

@@ -22,6 +22,7 @@ no duplicates).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 from ..infra.errors import PosturemapError
@@ -146,7 +147,7 @@ def _channel_from_dict(d: dict, known_muscles) -> Channel:
 class ChannelTable:
     channels: tuple
 
-    @property
+    @functools.cached_property
     def names(self) -> tuple:
         return tuple(c.name for c in self.channels)
 
@@ -171,26 +172,40 @@ class ChannelTable:
         return tuple(sorted({m for c in self.channels for m, _ in c.muscles}))
 
     def activation_matrix(self, muscle_names) -> np.ndarray:
-        """S (n_muscles x n_channels): muscle activation = clip(S @ recruitment, 0, 1)."""
-        S = np.zeros((len(muscle_names), len(self.channels)))
-        for j, c in enumerate(self.channels):
-            for m, share in c.muscles:
-                if m in muscle_names:
-                    S[list(muscle_names).index(m), j] = share
-        return S
+        """S (n_muscles x n_channels): muscle activation = clip(S @ recruitment, 0, 1).  Built once per muscle
+        list (a controller asks every 50 ms) and returned read-only."""
+        key = tuple(muscle_names)
+        cache = self.__dict__.setdefault("_matrices", {})      # (a frozen dataclass: its __dict__ holds the cache)
+        if key not in cache:
+            S = np.zeros((len(key), len(self.channels)))
+            for j, c in enumerate(self.channels):
+                for m, share in c.muscles:
+                    if m in key:
+                        S[key.index(m), j] = share
+            S.setflags(write=False)
+            cache[key] = S
+        return cache[key]
+
+    @functools.cached_property
+    def _limits(self) -> dict:
+        """Per-channel arrays of the fields the vectorised conversions use (the channels are immutable)."""
+        return {k: np.array([getattr(c, k) for c in self.channels], dtype=float)
+                for k in ("threshold_us", "saturation_us", "pw_min_us", "pw_max_us")}
 
     def activations(self, pulse_widths_us, muscle_names) -> np.ndarray:
         pw = np.asarray(pulse_widths_us, dtype=float)
         if pw.shape != (len(self.channels),):
             raise ValueError(f"need {len(self.channels)} pulse widths, got shape {pw.shape}")
-        r = np.array([c.recruitment(p) for c, p in zip(self.channels, pw)])
+        lim = self._limits          # Channel.recruitment, elementwise over the channels (the same operations)
+        r = np.clip((pw - lim["threshold_us"]) / (lim["saturation_us"] - lim["threshold_us"]), 0.0, 1.0)
         return np.clip(self.activation_matrix(muscle_names) @ r, 0.0, 1.0)
 
     def pulse_widths_from_normalised(self, w) -> np.ndarray:
         w = np.asarray(w, dtype=float)
         if w.shape != (len(self.channels),):
             raise ValueError(f"need {len(self.channels)} normalised values, got shape {w.shape}")
-        return np.array([c.pulse_width_from_normalised(x) for c, x in zip(self.channels, w)])
+        lim = self._limits          # Channel.pulse_width_from_normalised, elementwise
+        return lim["pw_min_us"] + np.clip(w, 0.0, 1.0) * (lim["pw_max_us"] - lim["pw_min_us"])
 
 
 def channel_table(entries, known_muscles=None) -> ChannelTable:
