@@ -63,6 +63,13 @@ class _InlineExecutor(cf.Executor):
         return future
 
 
+def runs_tasks_here(executor) -> bool:
+    """True for no executor and for the inline one (wrapped in progress or not): its tasks run in this process,
+    so callers must not drive it from several threads (the tasks share this process's compiled functions and
+    their buffers)."""
+    return executor is None or isinstance(getattr(executor, "inner", executor), _InlineExecutor)
+
+
 def _mp_context():
     # fork: workers inherit the imported modules (fast start, works from any __main__); the parent
     # holds no threads at this point.  Elsewhere (macOS, Windows) spawn is the safe default.

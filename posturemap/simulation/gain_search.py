@@ -36,11 +36,13 @@ polls.  ``symmetric=False`` searches all 12.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import time
 
 import numpy as np
 
+from ..infra.executors import runs_tasks_here
 from .protocol import CONDITIONS, ProtocolContext, ProtocolSpec, TARGETS
 from .upper_limb import UpperLimbGains
 
@@ -238,12 +240,25 @@ def run_gain_search(spec: ProtocolSpec, settings: GainSearchSettings = GainSearc
     bounds = np.log(settings.bound_factor)
     out = {"W": w, "per_condition": {}, "settings": dataclasses.asdict(settings), "targets": list(targets)}
     gains_c = {}
-    for c in CONDITIONS:
+
+    def search(c):
         obj = Objective(spec, w["W"], (c,), targets, executor=executor, symmetric=settings.symmetric)
         x0 = obj.x_of(paper)
-        res = pattern_search(obj, x0, step=settings.step, min_step=settings.min_step, lower=x0 * 0 - bounds,
-                             upper=x0 * 0 + bounds, max_evaluations=settings.max_evaluations_per_condition,
-                             batch=settings.batch)
+        return obj, pattern_search(obj, x0, step=settings.step, min_step=settings.min_step, lower=x0 * 0 - bounds,
+                                   upper=x0 * 0 + bounds, max_evaluations=settings.max_evaluations_per_condition,
+                                   batch=settings.batch)
+
+    if runs_tasks_here(executor):
+        searches = {c: search(c) for c in CONDITIONS}
+    else:
+        # the three searches are independent: driven from threads, their runs share the executor's workers (one
+        # search's five runs per evaluation leave a worker idle on 2 cores); each search's path, hence the
+        # result, does not depend on the interleaving
+        with concurrent.futures.ThreadPoolExecutor(len(CONDITIONS)) as pool:
+            futures = {c: pool.submit(search, c) for c in CONDITIONS}
+            searches = {c: f.result() for c, f in futures.items()}
+    for c in CONDITIONS:
+        obj, res = searches[c]
         gains_c[c] = obj.gains(res.x)
         out["per_condition"][c] = {"gains": gains_c[c].to_dict(), "objective": res.f,
                                    "objective_at_paper_gains": res.history[0][2], "n_evaluations": res.n_evaluations,

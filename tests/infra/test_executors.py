@@ -46,3 +46,15 @@ def test_an_interrupted_pool_drops_its_queue_promptly():
     except KeyboardInterrupt:
         pass
     assert _time.monotonic() - t0 < 4.0                                       # not the 10 s of the whole queue
+
+
+def test_runs_tasks_here_tells_the_inline_executor_from_a_pool(monkeypatch):
+    from posturemap.infra import progress
+    from posturemap.infra.executors import make_executor, runs_tasks_here
+    assert runs_tasks_here(None)
+    for enabled in (False, True):            # wrapped in progress or not
+        monkeypatch.setattr(progress, "enabled", lambda: enabled)
+        with make_executor(None, 1) as ex:
+            assert runs_tasks_here(ex)
+        with make_executor(None, 2) as ex:
+            assert not runs_tasks_here(ex)

@@ -81,3 +81,16 @@ def test_tiny_gain_search_runs_the_seeds_procedure(spec):  # noqa: F811
     assert np.all(g.KP > 0)
     # symmetric search: both shoulders share their gains
     np.testing.assert_allclose(g.KP[0], g.KP[1])
+
+
+def test_the_per_condition_searches_run_concurrently_on_a_pool_with_the_inline_result(spec):  # noqa: F811
+    """On a process pool the three per-condition searches are driven from threads; each search's path is its
+    own, so the result equals the inline (sequential) one exactly."""
+    settings = GainSearchSettings(max_evaluations_per_condition=2, max_evaluations_joint=2)
+    with make_executor(None, 1) as ex:
+        inline = run_gain_search(spec, settings, ex, targets=("forward",))
+    with make_executor(None, 2) as ex:
+        pooled = run_gain_search(spec, settings, ex, targets=("forward",))
+    for c in ("ul_alone", "baseline", "posture_follower"):
+        assert pooled["per_condition"][c]["history"] == inline["per_condition"][c]["history"]
+    assert pooled["final_gains"] == inline["final_gains"]
