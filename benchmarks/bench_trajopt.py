@@ -11,6 +11,9 @@ Compared in interleaved rounds (min and median wall time, build + solve):
 * the exact Hessian (the default) against IPOPT's L-BFGS (``--hessian limited-memory``) on the same NLP
   from the same guess, when both are asked for; when L-BFGS stops at ``--max-iter`` without converging
   the ratio is only a lower bound (said so in the output);
+* the per-node Jacobian and Hessian compiled to C (``-O1``, the default when a compiler is there; compiled once
+  before the rounds, its time printed) against CasADi's interpreter, exact Hessian, same guess (``--no-compiled``
+  skips it);
 * with ``--mesh-check``, the mesh check's solve (every interval halved) started from the first optimum:
   primal + dual with a small barrier parameter (the warm start ``solve_posture_shift`` uses) against
   primal only (cold, the baseline).
@@ -52,6 +55,8 @@ def main(argv=None):
                          "(results/audu2014/simulations/posture_follower_forward.npz)")
     ap.add_argument("--max-iter", type=int, default=None, help="IPOPT iterations (default 1000; --quick: 100)")
     ap.add_argument("--mesh-check", action="store_true", help="also time the halved-mesh solve, cold and warm")
+    ap.add_argument("--no-compiled", action="store_true",
+                    help="skip the compiled-vs-interpreted comparison of the per-node derivatives")
     _rounds.add_arguments(ap)
     a = ap.parse_args(argv)
     intervals = a.intervals or (6 if a.quick else 40)
@@ -106,6 +111,23 @@ def main(argv=None):
             note = ("both converged" if lb.converged else
                     f"L-BFGS stopped unconverged after {lb.iterations} iterations ({lb.status}): the ratio is a lower bound")
             report.add(res.compare("exact", "limited-memory", f"{what}: exact Hessian vs L-BFGS", note=note))
+    if not a.no_compiled:
+        t = time.perf_counter()
+        to.node_physics(problem).derivatives(problem.weights, compile=True)      # compiled once, before the rounds
+        print(f"compiling the per-node Jacobian and Hessian (-O1, cached by hash): {time.perf_counter() - t:.1f} s")
+        comp = _rounds.run_rounds(
+            [_rounds.Contender(name, lambda c=c: to.solve_posture_shift(problem, guess, ipopt_options=opts,
+                                                                         compile=c))
+             for name, c in (("compiled", True), ("interpreted", False))], a.rounds, blas_threads=a.blas_threads)
+        cs, ins = comp.values["compiled"], comp.values["interpreted"]
+        for label, sol in comp.values.items():
+            tm = comp.timings[label]
+            rows.append({"derivatives": label, "iterations": sol.iterations, "wall_min_s": round(tm.min, 2),
+                         "wall_median_s": round(tm.median, 2), "objective": round(sol.objective, 8)})
+            print(json.dumps(rows[-1]))
+        report.add(comp.compare("compiled", "interpreted", f"{what}: per-node derivatives compiled vs interpreted",
+                                note=f"iterations {cs.iterations} / {ins.iterations}; objectives differ by "
+                                     f"{abs(cs.objective - ins.objective):.1e}"))
     if a.mesh_check:
         first = solutions.get("exact") or to.solve_posture_shift(problem, guess, ipopt_options=opts)
         fine = problem.halved()

@@ -23,3 +23,14 @@ def human_solver(human):
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _trajopt_derivatives_interpreted():
+    """The trajectory optimisation's per-node derivatives run in CasADi's interpreter in the tests (compiling the
+    Hessian of each physics a test builds takes about a minute); tests/trajopt/test_physics.py compiles one
+    explicitly and checks it against the interpreter."""
+    from posturemap.trajopt import physics
+    physics.AUTO_COMPILE = False
+    yield
+    physics.AUTO_COMPILE = True

@@ -14,12 +14,16 @@ returned as it is (CasADi's interpreter: same results, slower) -- unless compili
 
 from __future__ import annotations
 
+import concurrent.futures
+import contextlib
 import hashlib
+import json
 import os
 import platform
 import shutil
 import subprocess
 import tempfile
+import time
 import warnings
 from pathlib import Path
 
@@ -56,15 +60,21 @@ def _cpu_identity() -> str:
     return "\n".join(dict.fromkeys(keep)) or platform.machine()
 
 
-def compile_functions(funs, enable: bool | None = None, native: bool = False) -> tuple[list, bool]:
+def compile_functions(funs, enable: bool | None = None, native: bool = False,
+                      optimisation: str = "-O2") -> tuple[list, bool]:
     """:func:`compile_function` for several functions in one library (shared dependencies compiled once).
 
     ``native``: compile for this machine's CPU (``-march=native``; measured 25 % faster on the simulator's
     step); the CPU's identity then enters the hash, so a cache shared with another machine never loads it
-    there.  The library is named after the first function and the hash of the generated source, CasADi's
-    version and the flags."""
+    there.  ``optimisation``: gcc's level (``-O1`` for very large functions, whose ``-O2`` compile takes
+    minutes).  The library is named after the first function and the hash of the generated source, CasADi's
+    version and the flags.  Processes asking for the same library at once compile it once: the first holds a
+    lock file beside it, the others wait and load its result.  The compile time, flags and CasADi version are
+    kept beside the library (``<library>.so.json``)."""
     funs = list(funs)
-    flags = ("-O2", "-march=native") if native else ("-O2",)
+    if optimisation not in ("-O0", "-O1", "-O2", "-O3", "-Os"):
+        raise ValueError(f"optimisation must be one of -O0, -O1, -O2, -O3, -Os; got {optimisation!r}")
+    flags = (optimisation, "-march=native") if native else (optimisation,)
     if enable is False or os.environ.get("POSTUREMAP_NO_COMPILE"):
         return funs, False
     compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
@@ -88,12 +98,9 @@ def compile_functions(funs, enable: bool | None = None, native: bool = False) ->
             cache.mkdir(parents=True, exist_ok=True)
             so = cache / f"{name}_{digest}.so"
             if not so.exists():
-                out = Path(tmp, "out.so")
-                subprocess.run([compiler, *flags, "-shared", "-fPIC", str(Path(tmp, f"{name}.c")), "-o", str(out)],
-                               check=True, capture_output=True, timeout=600)
-                tmp_so = cache / f".{so.name}.{os.getpid()}.tmp"
-                shutil.copyfile(out, tmp_so)
-                os.replace(tmp_so, so)
+                with _file_lock(cache / f".{so.name}.lock"):
+                    if not so.exists():          # another process may have compiled it while this one waited
+                        _compile(compiler, flags, Path(tmp, f"{name}.c"), so)
         return [ca.external(n, str(so)) for n in names], True
     except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
         if enable:
@@ -102,4 +109,44 @@ def compile_functions(funs, enable: bool | None = None, native: bool = False) ->
         return funs, False
 
 
-__all__ = ["CodegenError", "cache_dir", "compile_function", "compile_functions"]
+def _compile(compiler: str, flags, source: Path, so: Path) -> None:
+    t0 = time.perf_counter()
+    out = source.with_name("out.so")
+    subprocess.run([compiler, *flags, "-shared", "-fPIC", str(source), "-o", str(out)],
+                   check=True, capture_output=True, timeout=1800)
+    seconds = time.perf_counter() - t0
+    tmp_so = so.with_name(f".{so.name}.{os.getpid()}.tmp")
+    shutil.copyfile(out, tmp_so)
+    os.replace(tmp_so, so)
+    side = so.with_name(so.name + ".json")
+    tmp_side = side.with_name(f".{side.name}.{os.getpid()}.tmp")
+    tmp_side.write_text(json.dumps({"compile_s": seconds, "flags": list(flags), "casadi": ca.__version__}))
+    os.replace(tmp_side, side)
+
+
+@contextlib.contextmanager
+def _file_lock(path: Path):
+    """An exclusive advisory lock (``flock``) held while the block runs; where flock is missing, no lock."""
+    with open(path, "a") as fh:
+        try:
+            import fcntl
+        except ImportError:                      # not POSIX: concurrent compiles just duplicate work
+            yield
+            return
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def compile_concurrently(groups, enable: bool | None = None, optimisation: str = "-O2") -> list[tuple[list, bool]]:
+    """:func:`compile_functions` for several libraries at once (one thread each: the compilers run in parallel,
+    one core each).  ``groups``: lists of functions, one library per list."""
+    groups = [list(g) for g in groups]
+    with concurrent.futures.ThreadPoolExecutor(max(1, len(groups))) as pool:
+        futures = [pool.submit(compile_functions, g, enable, False, optimisation) for g in groups]
+        return [f.result() for f in futures]
+
+
+__all__ = ["CodegenError", "cache_dir", "compile_concurrently", "compile_function", "compile_functions"]

@@ -33,6 +33,7 @@ and ``dynamic_activation_map[_<endpoints>].json``.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import json
 import logging
@@ -497,29 +498,53 @@ def _mesh_notes(per_target: dict, efforts: dict, settings: LowerBoundSettings) -
 
 
 def _solve_ramps(subject_dir, settings, targets, scheduler, workers) -> tuple[dict, dict]:
-    """First-mesh solves, then the mesh studies, of both ramps of every target (parallel)."""
-    ramps = [(t, n) for t in targets for n in ("up", "back")]
-    if not ramps:
+    """First-mesh solves, then the mesh studies, of both ramps of every target (parallel, no barrier between them).
+
+    Each ramp out runs as two candidate tasks, from the simulation and from the quasi-static guess (measured:
+    forward, the simulation guess converged to an objective 78x the quasi-static one's), the better kept
+    (:func:`~posturemap.pipeline.ramp_solves.pick_best`).  Each task is submitted as soon as what it needs is
+    done: a ramp back once its way out is chosen (it starts from the reversed way out), a mesh study once its
+    ramp's first mesh is solved -- the workers never wait for the slowest ramp of a phase."""
+    if not targets:
         return {}, {}
+    out = Path(subject_dir) / "trajopt" / settings.endpoints
+    first, mesh = {}, {}
     with make_executor(scheduler, workers, label="trajectory optimisation") as ex:
-        # the ramps out first, each from the simulation and the quasi-static guess as separate tasks (measured:
-        # forward, the simulation guess converged to an objective 78x the quasi-static one's), the better kept;
-        # each ramp back once its way out is chosen (it starts from the reversed way out)
-        out = Path(subject_dir) / "trajopt" / settings.endpoints
-        cands = {t: [ex.submit(solve_ramp, str(subject_dir), settings, t, "up", g) for g in UP_GUESSES]
-                 for t in targets}
-        first, backs = {}, {}
-        for t, fs in cands.items():
-            first[(t, "up")] = pick_best([f.result() for f in fs], out / f"{t}_up_N{settings.intervals}.json")
-            backs[t] = ex.submit(solve_ramp, str(subject_dir), settings, t, "back")
-        for t, f in backs.items():
-            first[(t, "back")] = f.result()
-        mesh = {}
-        if settings.mesh_check:
-            futures = {r: ex.submit(refine_ramp, str(subject_dir), settings, *r) for r in ramps
-                       if first[r]["summary"]["converged"]}
-            mesh = {r: f.result() for r, f in futures.items()}
-    return first, mesh
+        pending = {}                                   # future -> (kind, target, ramp)
+        cands = {t: [] for t in targets}
+        for t in targets:
+            for g in UP_GUESSES:
+                pending[ex.submit(solve_ramp, str(subject_dir), settings, t, "up", g)] = ("candidate", t, "up")
+
+        def first_mesh_done(t, n):
+            if settings.mesh_check and first[(t, n)]["summary"]["converged"]:
+                pending[ex.submit(refine_ramp, str(subject_dir), settings, t, n)] = ("mesh", t, n)
+
+        while pending:
+            done, _ = concurrent.futures.wait(list(pending), return_when=concurrent.futures.FIRST_COMPLETED)
+            for f in done:
+                kind, t, n = pending.pop(f)
+                rec = f.result()
+                if kind == "candidate":
+                    cands[t].append(rec)
+                    if len(cands[t]) == len(UP_GUESSES):
+                        order = {g: i for i, g in enumerate(UP_GUESSES)}      # the record order does not depend
+                        cands[t].sort(key=lambda r: order[_candidate_guess(r)])  # on which finished first
+                        first[(t, "up")] = pick_best(cands[t], out / f"{t}_up_N{settings.intervals}.json")
+                        pending[ex.submit(solve_ramp, str(subject_dir), settings, t, "back")] = ("first", t, "back")
+                        first_mesh_done(t, "up")
+                elif kind == "first":
+                    first[(t, n)] = rec
+                    first_mesh_done(t, n)
+                else:
+                    mesh[(t, n)] = rec
+    ramps = [(t, n) for t in targets for n in ("up", "back")]
+    return {r: first[r] for r in ramps}, {r: mesh[r] for r in ramps if r in mesh}
+
+
+def _candidate_guess(rec: dict) -> str:
+    """The guess of a candidate record of :func:`solve_ramp` (its file is ``<target>_up_N<n>.<guess>.json``)."""
+    return Path(rec["file"]).suffixes[-2].lstrip(".")
 
 
 def _problem_of(sh: _Shifts, sol: to.PostureShiftSolution) -> to.PostureShiftProblem:

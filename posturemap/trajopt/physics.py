@@ -18,6 +18,7 @@ import weakref
 import casadi as ca
 import numpy as np
 
+from ..infra.codegen import compile_concurrently
 from ..infra.memo import ProcessCache
 from ..config.subject import GRAVITY
 from ..model.dynamics_sym import DynamicsFunctions
@@ -27,6 +28,9 @@ from ..model.closed_chain import sole_residuals
 from ..simulation.upper_limb import torso_frame
 from .problem import PostureShiftProblem, TrajOptWeights
 
+# ``compile=None`` compiles the per-node derivatives when a compiler is there; the test suite turns this off
+# (tests/conftest.py: each physics it builds would cost a minute of compiling) and tests compiling explicitly
+AUTO_COMPILE = True
 FORCE_SCALE = 100.0          # N: shoulder-force variables are in units of 100 N
 MOMENT_SCALE = 10.0          # N m: the torso-moment variable is in units of 10 N m
 
@@ -119,6 +123,7 @@ class _NodePhysics:
         self.n_path = int(g_path.numel())
         self._hessians = {}
         self._jacobian = None
+        self._derivatives = {}
         shoulders = ca.vertcat(*[kin.frame_expr(f)[0] for f in model.stance.shoulder_frames])
         self.shoulders = ca.Function("shoulders", [z], [shoulders])
         self.muscle_forces = ca.Function("muscle_forces", [x], [F_m])
@@ -156,6 +161,24 @@ class _NodePhysics:
             H = ca.triu(ca.hessian(L, y)[0])
             self._hessians[key] = ca.Function("node_hessian", [y, sigma, m, mu, mu_com], [H])
         return self._hessians[key]
+
+    def derivatives(self, weights: TrajOptWeights, hessian: bool = True, compile: bool | None = None) -> tuple:
+        """(node Jacobian, node Hessian or None) for the NLP: compiled to C at ``-O1`` when a compiler is there
+        (``compile`` None; True demands it, False never), both libraries at once (one core each), cached by the
+        hash of their source (:mod:`posturemap.infra.codegen`).  Measured on the forward ramp out (40
+        intervals, 18 IPOPT iterations): function evaluations 2.11 -> 0.86 s, the solve 4.6 -> 2.8 s, same
+        iterates; ``-O1`` because the Hessian's 383k instructions take minutes at ``-O2`` (about 1 min at
+        ``-O1``, once per machine), while ``-O0`` gains nothing over CasADi's interpreter."""
+        if compile is None:
+            compile = None if AUTO_COMPILE else False
+        key = (dataclasses.astuple(weights), bool(hessian), compile)
+        if key not in self._derivatives:
+            funs = [self.node_jacobian()] + ([self.node_hessian(weights)] if hessian else [])
+            if compile is not False:
+                funs = [f[0] for f, _ in compile_concurrently([[f] for f in funs], enable=compile,
+                                                              optimisation="-O1")]
+            self._derivatives[key] = (funs[0], funs[1] if hessian else None)
+        return self._derivatives[key]
 
     def tangent_basis(self, z, kind: str) -> np.ndarray:
         """Orthonormal rows spanning the null space of the placement (``"z"``) or velocity (``"v"``) constraints."""

@@ -37,21 +37,23 @@ WARM_START_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_sta
 
 def solve_posture_shift(problem: PostureShiftProblem, initial_guess=None, *, hessian: str = "exact",
                         ipopt_options: dict | None = None, expand: bool = False,
-                        warm_start: bool = True) -> PostureShiftSolution:
+                        warm_start: bool = True, compile: bool | None = None) -> PostureShiftSolution:
     """Solve the shift's NLP (IPOPT, MUMPS).  ``initial_guess``: a dict from :func:`quasi_static_guess`,
     :func:`guess_from_simulation` or :func:`guess_from_solution`, a :class:`PostureShiftSolution`, or None
     (quasi-static guess).  A solution carrying IPOPT's multipliers (any solve of this module) starts a
     warm start when ``warm_start``: primal and dual variables mapped onto the problem's mesh
     (:func:`map_multipliers`) and a small initial barrier parameter, so a solve on a refined mesh
     continues from the coarse optimum instead of re-entering the barrier path.  A solve that does not
-    converge returns its last iterate with ``converged=False`` and IPOPT's status; it does not raise."""
+    converge returns its last iterate with ``converged=False`` and IPOPT's status; it does not raise.
+    ``compile``: the per-node derivatives as C (:meth:`~posturemap.trajopt.physics._NodePhysics.derivatives`;
+    None when a compiler is there, same iterates either way)."""
     if not isinstance(problem, PostureShiftProblem):
         raise TrajOptError(f"problem must be a PostureShiftProblem, got {type(problem).__name__}")
     opts = {**IPOPT_DEFAULTS, **(ipopt_options or {})}
     duals = None
     if warm_start and isinstance(initial_guess, PostureShiftSolution) and initial_guess.multipliers is not None:
         opts = {**IPOPT_DEFAULTS, **WARM_START_OPTIONS, **(ipopt_options or {})}
-    nlp = _nlp_for(problem, hessian, opts, expand)
+    nlp = _nlp_for(problem, hessian, opts, expand, compile)
     if initial_guess is None:
         initial_guess = quasi_static_guess(problem)
     elif isinstance(initial_guess, PostureShiftSolution):

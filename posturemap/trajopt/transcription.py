@@ -44,10 +44,14 @@ class _ShiftNLP:
     nodes (``exact``), or approximated by L-BFGS (``limited-memory``).
     """
 
-    def __init__(self, problem: PostureShiftProblem, hessian: str, ipopt_options: dict, expand: bool = False):
+    def __init__(self, problem: PostureShiftProblem, hessian: str, ipopt_options: dict, expand: bool = False,
+                 compile: bool | None = None):
         t0 = time.perf_counter()
         ph = node_physics(problem)
         self.ph = ph
+        if hessian not in ("exact", "limited-memory"):
+            raise TrajOptError(f"hessian must be 'exact' or 'limited-memory', got {hessian!r}")
+        self.node_jacobian, self.node_hessian = ph.derivatives(problem.weights, hessian == "exact", compile)
         N = int(problem.n_intervals)
         self.N = N
         n1 = N + 1
@@ -116,10 +120,8 @@ class _ShiftNLP:
         opts.update({f"ipopt.{k}": v for k, v in ipopt_options.items()})
         if hessian == "limited-memory":
             opts["ipopt.hessian_approximation"] = "limited-memory"
-        elif hessian == "exact":
-            opts["hess_lag"] = self._hessian(problem, x, P, quad, track)
         else:
-            raise TrajOptError(f"hessian must be 'exact' or 'limited-memory', got {hessian!r}")
+            opts["hess_lag"] = self._hessian(problem, x, P, quad, track)
         opts["jac_g"] = self._jacobian(problem, Y, x, P, gg, ca.vertcat(*g[n_nonlinear:]), track)
         self.solver = ca.nlpsol("posture_shift", "ipopt", {"x": x, "p": P, "f": J, "g": gg}, opts)
         self.g_fun = ca.Function("g", [x, P], [gg])
@@ -150,7 +152,7 @@ class _ShiftNLP:
         ph, N, ny, nx = self.ph, self.N, self.ny, self.ph.nx
         n1 = N + 1
         h = problem.interval_lengths
-        Fb, Gb, Cb = ph.node_jacobian().map(n1)(Y)
+        Fb, Gb, Cb = self.node_jacobian.map(n1)(Y)
         Fd = ca.diagcat(*ca.horzsplit(Fb, ny))                   # (nx n1) x (ny n1)
         # sparse constants built from triplets: dense ones grow as N^2 (hundreds of MB at N = 100)
         rows = np.tile(np.arange(nx * N), 2)
@@ -177,7 +179,7 @@ class _ShiftNLP:
         ph, N, ny = self.ph, self.N, self.ny
         n1 = N + 1
         h = problem.interval_lengths
-        node_H = ph.node_hessian(problem.weights)
+        node_H = self.node_hessian
         lam_f = ca.MX.sym("lam_f")
         lam_g = ca.MX.sym("lam_g", self.n_constraints)
         a, b = self.g_blocks["defects"]
@@ -273,8 +275,9 @@ def _triplet(rows, cols, vals, n_rows, n_cols) -> ca.DM:
     return ca.DM(sp, m.data)
 
 
-def _nlp_for(problem: PostureShiftProblem, hessian, ipopt_options, expand=False) -> _ShiftNLP:
+def _nlp_for(problem: PostureShiftProblem, hessian, ipopt_options, expand=False, compile=None) -> _ShiftNLP:
     key = (_physics_key(problem), int(problem.n_intervals), problem.mesh, float(problem.horizon), problem.com_tracking,
            problem.rest_at_ends, problem.activation_scheme, dataclasses.astuple(problem.weights), hessian,
-           json.dumps(ipopt_options, sort_keys=True), expand)
-    return _NLP_CACHE.get(key, lambda: _ShiftNLP(problem, hessian, ipopt_options, expand), guards=(problem.model,))
+           json.dumps(ipopt_options, sort_keys=True), expand, compile)
+    return _NLP_CACHE.get(key, lambda: _ShiftNLP(problem, hessian, ipopt_options, expand, compile),
+                          guards=(problem.model,))

@@ -73,3 +73,33 @@ def test_a_failing_compiler_warns_or_raises_when_demanded(cache, monkeypatch):
         compile_function(fun, enable=True)
     assert not list(cache.glob("posturemap_test_fails_*.so"))
     assert issubclass(CodegenError, RuntimeError)
+
+
+def test_concurrent_compiles_of_one_library_compile_it_once_and_record_its_time(cache):
+    """Two processes asking for the same library at once: one compiles (holding the lock), the other waits and
+    loads it; the side file says how long the compile took and with which flags; bad levels are refused."""
+    import json
+    import multiprocessing
+    import shutil
+    if shutil.which("gcc") is None and shutil.which("cc") is None:
+        pytest.skip("no C compiler")
+    from posturemap.infra.codegen import compile_concurrently, compile_functions
+    ctx = multiprocessing.get_context("fork")
+    procs = [ctx.Process(target=compile_functions, args=([_fun("posturemap_lock_fn")],), kwargs={"optimisation": "-O1"})
+             for _ in range(2)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(120)
+        assert p.exitcode == 0
+    libs = sorted(cache.glob("posturemap_lock_fn_*.so"))
+    assert len(libs) == 1 and not list(cache.glob(".*.tmp"))
+    side = json.loads(libs[0].with_name(libs[0].name + ".json").read_text())
+    assert side["flags"] == ["-O1"] and side["compile_s"] > 0
+    (a, ok_a), (b, ok_b) = compile_concurrently([[_fun("posturemap_par_a")], [_fun("posturemap_par_b", k=2.0)]],
+                                                optimisation="-O1")
+    assert ok_a and ok_b
+    x, y = np.array([0.1, -0.4, 2.0]), np.array([1.5, -0.5])
+    np.testing.assert_allclose(np.array(b[0](x, y)[0]), np.array(_fun(k=2.0)(x, y)[0]), rtol=1e-14)
+    with pytest.raises(ValueError, match="optimisation"):
+        compile_functions([_fun()], optimisation="-O9")

@@ -26,3 +26,28 @@ def test_sole_residuals_and_bounds_at_a_standing_posture(tiny):
     ph = to.node_physics(tiny)
     assert to.node_physics(tiny.with_(label="same physics")) is ph        # built once per physics
     assert ph.tangent_basis(tiny.z_start, "z").shape[0] == 8 == ph.tangent_basis(tiny.z_start, "v").shape[0]
+
+
+def test_compiled_node_derivatives_equal_the_interpreted_ones(tiny, tiny_solution):
+    """The per-node Jacobian and Hessian compiled to C (-O1; about a minute, once per machine) give the
+    interpreter's values, and a solve with them takes the same iterates to the same optimum."""
+    import shutil
+
+    import pytest
+    if shutil.which("gcc") is None and shutil.which("cc") is None:
+        pytest.skip("no C compiler")
+    from posturemap.trajopt.physics import node_physics
+    ph = node_physics(tiny)
+    J, H = ph.derivatives(tiny.weights, compile=False)
+    Jc, Hc = ph.derivatives(tiny.weights, compile=True)
+    assert Jc is not J and Hc is not H and Jc.name() == J.name()
+    rng = np.random.default_rng(4)
+    y = np.concatenate([tiny.z_start, rng.normal(0, 0.1, ph.nv), rng.uniform(0, 1, ph.nm), rng.uniform(0, 1, ph.nm),
+                        rng.normal(0, 1, 7), rng.normal(0, 1, ph.nv), rng.normal(0, 0.5, 12)])
+    for a, b in zip(J(y), Jc(y)):
+        np.testing.assert_allclose(np.array(b), np.array(a), rtol=1e-13, atol=1e-13)
+    args = [y, 0.7, rng.normal(size=ph.nx), rng.normal(size=ph.n_path), rng.normal(size=2)]
+    np.testing.assert_allclose(np.array(Hc(*args)), np.array(H(*args)), rtol=1e-13, atol=1e-12)
+    fast = to.solve_posture_shift(tiny, compile=True)
+    assert fast.iterations == tiny_solution.iterations
+    assert abs(fast.objective - tiny_solution.objective) <= 1e-9 * max(1.0, abs(tiny_solution.objective))
