@@ -115,19 +115,29 @@ def main(argv=None):
         t = time.perf_counter()
         to.node_physics(problem).derivatives(problem.weights, compile=True)      # compiled once, before the rounds
         print(f"compiling the per-node Jacobian and Hessian (-O1, cached by hash): {time.perf_counter() - t:.1f} s")
+        before = {**opts, "mumps_pivot_order": 7}          # MUMPS's automatic ordering, the default until 0.3
+        settings = {"compiled, METIS": (True, opts), "interpreted, METIS": (False, opts),
+                    "interpreted, MUMPS auto (before)": (False, before)}
         comp = _rounds.run_rounds(
-            [_rounds.Contender(name, lambda c=c: to.solve_posture_shift(problem, guess, ipopt_options=opts,
-                                                                         compile=c))
-             for name, c in (("compiled", True), ("interpreted", False))], a.rounds, blas_threads=a.blas_threads)
-        cs, ins = comp.values["compiled"], comp.values["interpreted"]
+            [_rounds.Contender(name, lambda c=c, o=o: to.solve_posture_shift(problem, guess, ipopt_options=o,
+                                                                             compile=c))
+             for name, (c, o) in settings.items()], a.rounds, blas_threads=a.blas_threads)
         for label, sol in comp.values.items():
             tm = comp.timings[label]
-            rows.append({"derivatives": label, "iterations": sol.iterations, "wall_min_s": round(tm.min, 2),
-                         "wall_median_s": round(tm.median, 2), "objective": round(sol.objective, 8)})
+            rows.append({"derivatives_and_ordering": label, "iterations": sol.iterations,
+                         "wall_min_s": round(tm.min, 2), "wall_median_s": round(tm.median, 2),
+                         "objective": round(sol.objective, 8), "converged": sol.converged})
             print(json.dumps(rows[-1]))
-        report.add(comp.compare("compiled", "interpreted", f"{what}: per-node derivatives compiled vs interpreted",
-                                note=f"iterations {cs.iterations} / {ins.iterations}; objectives differ by "
-                                     f"{abs(cs.objective - ins.objective):.1e}"))
+        v = comp.values
+        report.add(comp.compare("compiled, METIS", "interpreted, METIS",
+                                f"{what}: per-node derivatives compiled vs interpreted",
+                                note=f"iterations {v['compiled, METIS'].iterations} / "
+                                     f"{v['interpreted, METIS'].iterations}; objectives differ by "
+                                     f"{abs(v['compiled, METIS'].objective - v['interpreted, METIS'].objective):.1e}"))
+        report.add(comp.compare("compiled, METIS", "interpreted, MUMPS auto (before)",
+                                f"{what}: this release's solver vs the interpreted, automatic-ordering one",
+                                note=f"iterations {v['compiled, METIS'].iterations} / "
+                                     f"{v['interpreted, MUMPS auto (before)'].iterations}"))
     if a.mesh_check:
         first = solutions.get("exact") or to.solve_posture_shift(problem, guess, ipopt_options=opts)
         fine = problem.halved()

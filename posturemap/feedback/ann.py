@@ -33,6 +33,7 @@ corrupt or edited file, wrong shapes or a network for other channels / another m
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import time
 from typing import Any
@@ -48,6 +49,7 @@ from ..infra.errors import PosturemapError
 SCHEMA = "posturemap.ann"
 SCHEMA_VERSION = 1
 N_HIDDEN = 18
+TRAIN_CHUNKS = 2             # pieces the data are evaluated in (threads); fixed: results do not depend on cores
 SEED_ERROR = {"mean": 0.0036, "sd": 0.0698}
 INPUTS = ({"name": "com_acc_ap", "unit": "m/s^2", "axis": "anterior (+) / posterior (-)"},
           {"name": "com_acc_ml", "unit": "m/s^2", "axis": "left (+) / right (-)"})
@@ -338,16 +340,29 @@ def _train(X, Y, output_names, settings, polygon, metadata) -> AnnMap:
         """(inputs (2, n), targets (O, n)) of a subset, their transposes C-contiguous (:func:`_normal_equations`)."""
         return np.ascontiguousarray(Xn[:, idx].T).T, np.ascontiguousarray(Yn[:, idx].T).T
 
-    data = {"train": subset(tr), "validation": subset(va), "test": subset(te)}
+    # every subset in TRAIN_CHUNKS fixed contiguous pieces, evaluated at once on threads (numpy releases the GIL
+    # in its products and elementwise loops) and summed in order: the same sums, hence the same bits, with one
+    # core or many; two cores train about twice as fast
+    data = {name: [subset(part) for part in np.array_split(idx, TRAIN_CHUNKS)]
+            for name, idx in (("train", tr), ("validation", va), ("test", te))}
+    sizes = {name: sum(y.size for _, y in chunks) for name, chunks in data.items()}
+    pool = concurrent.futures.ThreadPoolExecutor(TRAIN_CHUNKS)
 
-    def sse_of(th, part):
-        x, y = data[part]
+    def chunk_sse(th, x, y):
         e = _forward(th, x, O)[1]
         e -= y.T
         return float(np.einsum("ij,ij->", e, e))
 
+    def sse_of(th, part):
+        return sum(pool.map(lambda c: chunk_sse(th, *c), data[part]))
+
     def mse(th, part):
-        return sse_of(th, part) / data[part][1].size
+        return sse_of(th, part) / sizes[part]
+
+    def normal_equations(th):
+        parts = list(pool.map(lambda c: _normal_equations(th, *c, O), data["train"]))
+        return sum(p[0] for p in parts[1:]) + parts[0][0], sum(p[1] for p in parts[1:]) + parts[0][1], \
+            sum(p[2] for p in parts)
 
     mu = settings.mu
     best_val, best_theta, best_epoch, fails = mse(theta, "validation"), theta.copy(), 0, 0
@@ -357,7 +372,7 @@ def _train(X, Y, output_names, settings, polygon, metadata) -> AnnMap:
     bar = progress.Bar("ANN training", settings.max_epochs, "epoch")      # early stopping closes it short
     for epoch in range(1, settings.max_epochs + 1):
         bar.update()
-        JtJ, Jte, sse = _normal_equations(theta, *data["train"], O)
+        JtJ, Jte, sse = normal_equations(theta)
         if np.max(np.abs(2 * Jte)) < settings.min_grad:
             stop = "min_grad"
             break
@@ -380,7 +395,7 @@ def _train(X, Y, output_names, settings, polygon, metadata) -> AnnMap:
             stop = "mu_max"
             break
         v = mse(theta, "validation")
-        history_train.append(sse / data["train"][1].size)
+        history_train.append(sse / sizes["train"])
         history_val.append(v)
         if v < best_val:
             best_val, best_theta, best_epoch, fails = v, theta.copy(), epoch, 0
@@ -408,4 +423,5 @@ def _train(X, Y, output_names, settings, polygon, metadata) -> AnnMap:
         "seed_output_error": SEED_ERROR, "time_s": time.perf_counter() - t0,
         "history": {"train_mse_before_step": history_train, "validation_mse": history_val},
     }
+    pool.shutdown()          # (on an exception its idle threads end when it is collected)
     return dataclasses.replace(net, training=training)

@@ -55,7 +55,8 @@ def _reused_inside(artifact: Path) -> float:
     return float(value) if isinstance(value, (int, float)) and value > 0 else 0.0
 
 
-def update_ledger(results: Path, timings: dict, subject: str, seed000_subject: str) -> dict:
+def update_ledger(results: Path, timings: dict, subject: str, seed000_subject: str,
+                  started: float | None = None) -> dict:
     """Stage -> compute seconds of its current artifact; the ledger file is updated atomically.
 
     Stages without a cached artifact (studies, export, the meshcat page) always cost this run's time.
@@ -74,7 +75,10 @@ def update_ledger(results: Path, timings: dict, subject: str, seed000_subject: s
         artifact = results / template.format(s=subject, s0=seed000_subject)
         digest = _digest(artifact)
         prev = old.get(key)
-        if prev and digest is not None and prev.get("sha256") == digest:
+        # written in this run (``started``: the run's start, epoch seconds): computed now, whatever its bits -- a
+        # stage recomputed to the same artifact by faster code costs what it cost now
+        written_now = started is not None and artifact.exists() and artifact.stat().st_mtime >= started
+        if prev and digest is not None and prev.get("sha256") == digest and not written_now:
             ledger[key] = prev                              # reused: the time of the run that computed it
         else:
             entry = {"sha256": digest, "compute_s": float(seconds)}

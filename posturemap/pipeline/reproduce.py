@@ -72,6 +72,7 @@ def reproduce(cfg: dict, stage_cfg: PostureStageConfig, *, scheduler=None, worke
 
 def _reproduce(cfg, stage_cfg, scheduler, workers, progress, seed000, html) -> dict:
     t0 = time.perf_counter()
+    started = time.time()                     # artifacts written after this were computed by this run (the ledger)
     results = Path(cfg["study"]["results"])
     human = stage_cfg.spec.kind == "human"
     timings, summaries, written = {}, [], []
@@ -111,7 +112,7 @@ def _reproduce(cfg, stage_cfg, scheduler, workers, progress, seed000, html) -> d
         written += run_studies(results, out, STUDIES_HTML)
         timings["meshcat_page"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
-    compute = update_ledger(results, timings, out.name, Path(cfg["seed000"]["subject"]).stem)
+    compute = update_ledger(results, timings, out.name, Path(cfg["seed000"]["subject"]).stem, started)
     manifest = write_manifest(results, cfg, summaries, timings, SOURCE_ROOT, compute)
     report = write_report(results, manifest, order=STUDIES + STUDIES_000 + STUDIES_TRAJOPT + STUDIES_COMBINED,
                           folders={"002": out.name, "000": Path(cfg["seed000"]["subject"]).stem})

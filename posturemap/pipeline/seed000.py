@@ -187,7 +187,7 @@ def run_posture_shift_feedback_stage(subject_dir, gains: DirectionalGains = SEED
     summary_path = subject_dir / "protocol_summary.json"
     protocol = read_verified_json(summary_path) if summary_path.exists() else None
     ul = UpperLimbGains.from_dict(protocol["gains"]) if protocol else UpperLimbGains.paper()
-    key = input_hash("posture_shift", 6, dataclasses.asdict(gains), (subject_dir / "joint_angle_map.json").read_text(),
+    key = input_hash("posture_shift", 7, dataclasses.asdict(gains), (subject_dir / "joint_angle_map.json").read_text(),
                      (subject_dir / "activation_map.json").read_text(), spec.baseline_activations, ul.to_dict(),
                      protocol.get("key") if protocol else None)
     sims = subject_dir / "simulations"
@@ -330,7 +330,7 @@ def run_accel_map_stage(out_dir, train_settings=None) -> dict:
     out_dir = Path(out_dir)
     induced = read_verified_json(out_dir / "induced.json")
     settings = train_settings or ann_mod.TrainSettings()
-    key = input_hash("accel_map", 2, induced["key"], dataclasses.asdict(settings))
+    key = input_hash("accel_map", 3, induced["key"], dataclasses.asdict(settings))
     path = out_dir / "accel_map.json"
     old = reusable(path, key, [out_dir / "ann.json", out_dir / "accel_map_grid.npz"])
     if old is not None:

@@ -171,3 +171,16 @@ def test_bad_training_data_refused():
         train_ann(np.zeros((10, 2)), np.zeros((10, 1)), ("a",))
     with pytest.raises(ValueError):
         train_ann(np.zeros((30, 3)), np.zeros((30, 1)), ("a",))
+
+
+def test_training_in_chunks_gives_the_same_network_on_every_run():
+    """The data are evaluated in TRAIN_CHUNKS fixed pieces on threads and summed in order: two trainings give
+    the same bits (no dependence on thread timing)."""
+    rng = np.random.default_rng(7)
+    X = rng.uniform(-1, 1, (400, 2))
+    Y = np.tanh(X @ rng.standard_normal((2, 3)))
+    a = ann.train_ann(X, Y, ["a", "b", "c"], ann.TrainSettings(max_epochs=15))
+    b = ann.train_ann(X, Y, ["a", "b", "c"], ann.TrainSettings(max_epochs=15))
+    for k in ("W1", "b1", "W2", "b2"):
+        assert np.array_equal(getattr(a, k), getattr(b, k))
+    assert a.training["history"] == b.training["history"] and ann.TRAIN_CHUNKS == 2

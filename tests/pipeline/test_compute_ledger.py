@@ -26,3 +26,20 @@ def test_a_stage_that_reused_cached_sub_results_counts_their_cost(tmp_path):
     assert entry["run_s"] == 11.0 and entry["reused_inside_s"] == 600.0
     art.write_text('{"reused_compute_wall_s": 0}')                  # everything solved in this run
     assert update_ledger(tmp_path, {"trajopt_lower_bound": 700.0}, "sub", "s0") == {"trajopt_lower_bound": 700.0}
+
+
+def test_an_artifact_recomputed_in_this_run_to_the_same_bits_takes_this_runs_time(tmp_path):
+    """Faster code recomputing a stage to an identical artifact: the ledger must say what it costs now, which it
+    knows from the artifact being written after the run started."""
+    import os
+    import time
+    (tmp_path / "sub").mkdir()
+    art = tmp_path / "sub" / "postures.json"
+    art.write_text('{"a": 1}')
+    os.utime(art, (time.time() - 100, time.time() - 100))
+    assert update_ledger(tmp_path, {"sub/grid": 40.0}, "sub", "s0") == {"sub/grid": 40.0}
+    started = time.time() - 10
+    # reused (written before the run started): the old cost stands
+    assert update_ledger(tmp_path, {"sub/grid": 0.1}, "sub", "s0", started) == {"sub/grid": 40.0}
+    art.write_text('{"a": 1}')                                       # the same bits, written in this run
+    assert update_ledger(tmp_path, {"sub/grid": 25.0}, "sub", "s0", started) == {"sub/grid": 25.0}
