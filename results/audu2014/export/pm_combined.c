@@ -7,7 +7,7 @@
 enum { N = 18 };
 const char *const pm_combined_channel_names[N] = {"RMG", "RTA", "RVL", "RSM", "RAM", "RME", "RGM", "RES", "LMG", "LTA", "LVL", "LSM", "LAM", "LME", "LGM", "LES", "RSO", "LSO"};
 const double pm_combined_baseline_us[N] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-const char pm_combined_checksum[] = "1d433070b8de2f21e81dedc3f13ef646b41e5990ee684df716d8f340d40e792a";
+const char pm_combined_checksum[] = "333c9a1b36eba3cfe31fddef013c5b1a86c7807c32fef25a4ff407f84a419a5d";
 static const double PW_MIN[N] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
 static const double PW_MAX[N] = {250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0};
 static const double THR[N] = {20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0};
