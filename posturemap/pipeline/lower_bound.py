@@ -56,7 +56,7 @@ from ..simulation.protocol import TARGETS, ProtocolContext, spec_from_artifacts,
 from ..simulation.simulator import SimulationResult
 from ..simulation.upper_limb import UpperLimbGains
 from .folders import locked, subject_source
-from .ramp_solves import _solve_cached, pick_best, ramp_costs, solver_options
+from .ramp_solves import _solve_cached, derivatives_used, pick_best, ramp_costs, solver_options
 
 SCHEMA = "posturemap.lower_bound"
 SCHEMA_VERSION = 3          # 2: ramps out keep the best of two guesses, ramps back start reversed; 3: candidates
@@ -228,7 +228,7 @@ def solve_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, name
                 else (lambda: to.quasi_static_guess(problem)))
         opts = {"max_iter": settings.check_max_iter} if guess == "quasi-static" else None
         sol = _solve_cached(problem, path, [(guess, make)], log, fallback=False, ipopt_options=opts)
-        return _ramp_record(target, name, path, sol, log, t0)
+        return _ramp_record(target, name, path, sol, log, t0, problem)
     guesses = [("simulation", lambda: sh.guess(problem, _ramp_start(sh, name)))]
     if name == "back":          # the way out reversed first: far fewer iterations (guess_from_reversed)
         up_path = out / f"{target}_up_N{settings.intervals}.json"
@@ -243,16 +243,17 @@ def solve_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, name
     # the ways back from the better way out reversed, the others only if that fails (the ways out come from
     # candidate solves, _solve_ramps)
     sol = _solve_cached(problem, path, guesses, log, keep="best" if name == "up" else "first")
-    return _ramp_record(target, name, path, sol, log, t0)
+    return _ramp_record(target, name, path, sol, log, t0, problem)
 
 
-def _ramp_record(target, name, path, sol, log, t0) -> dict:
+def _ramp_record(target, name, path, sol, log, t0, problem) -> dict:
     reused = bool(getattr(sol, "reused", False))
     wall = time.perf_counter() - t0
     # what this ramp cost when it was solved: the stored solve's own times when reused (the compute ledger)
     cost = float(sol.problem.get("guess_solves_s", sol.solve_time_s + sol.build_time_s)) if reused else wall
     return {"target": target, "ramp": name, "file": str(path), "summary": sol.summary(), "log": log,
-            "wall_time_s": wall, "reused": reused, "compute_s": cost}
+            "wall_time_s": wall, "reused": reused, "compute_s": cost,
+            "derivatives": "reused" if reused else derivatives_used(problem)}
 
 
 def refine_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, name: str) -> dict:
@@ -290,8 +291,10 @@ def refine_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, nam
            "mesh": None if r["problem"].mesh is None else list(r["problem"].mesh), "files": files,
            "solution": r["solution"].summary(), "check": r["check"].summary(), "wall_time_s": time.perf_counter() - t0}
     write_verified_json(path, rec)
-    return {**rec, "reused": False, "compute_s": rec["wall_time_s"], "log": [f"{path.name}: {r['stopped']} after {len(r['rounds'])} round(s); {last['n_intervals'][0]} "
-                           f"intervals, halving changes the objective {100 * last['relative_change_objective']:.2f} %"]}
+    line = (f"{path.name}: {r['stopped']} after {len(r['rounds'])} round(s); {last['n_intervals'][0]} intervals, "
+            f"halving changes the objective {100 * last['relative_change_objective']:.2f} %")
+    return {**rec, "reused": False, "compute_s": rec["wall_time_s"], "derivatives": derivatives_used(problem),
+            "log": [line]}
 
 
 # --- the stage --------------------------------------------------------------------------------------

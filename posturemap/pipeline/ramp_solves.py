@@ -79,6 +79,13 @@ def _solve_cached(problem, path: Path, guesses, log: list, keep: str = "first", 
     return best
 
 
+def derivatives_used(problem) -> str:
+    """How this process evaluates the per-node derivatives of ``problem``'s NLPs: "compiled" (the C libraries of
+    :meth:`~posturemap.trajopt.physics._NodePhysics.derivatives`) or "interpreted" (no compiler, or turned off)."""
+    jacobian, _ = to.node_physics(problem).derivatives(problem.weights)
+    return "compiled" if jacobian.is_a("External") else "interpreted"
+
+
 def ramp_costs(first: dict, mesh: dict, workers) -> dict:
     """What the ramps' solves cost: seconds solved in this run and seconds of reused solutions (their own
     recorded solve times, summed over ramps), and the wall time the reused ones would take again on this
@@ -87,8 +94,10 @@ def ramp_costs(first: dict, mesh: dict, workers) -> dict:
     reused = [r.get("compute_s", 0.0) for r in tasks if r.get("reused")]
     now = [r.get("compute_s", 0.0) for r in tasks if not r.get("reused") and not r.get("mirror_of")]
     n = max(1, min(int(workers or os.cpu_count() or 1), max(1, len(reused))))
+    how = [r.get("derivatives", "unknown") for r in tasks if not r.get("reused") and not r.get("mirror_of")]
     return {"solved_now_s": float(sum(now)), "reused_s": float(sum(reused)), "n_reused": len(reused),
-            "n_solved_now": len(now), "workers": n, "reused_wall_estimate_s": float(sum(reused)) / n}
+            "n_solved_now": len(now), "workers": n, "reused_wall_estimate_s": float(sum(reused)) / n,
+            "derivatives": {k: how.count(k) for k in sorted(set(how))}}
 
 
 def pick_best(candidates: list[dict], path: Path) -> dict:
@@ -106,7 +115,8 @@ def pick_best(candidates: list[dict], path: Path) -> dict:
                f"(objective {best.objective:.6g}; candidates {', '.join(f'{s.objective:.6g}' for s in sols)})")
     return {"target": candidates[k]["target"], "ramp": candidates[k]["ramp"], "file": str(path),
             "summary": best.summary(), "log": log, "wall_time_s": float(sum(c["wall_time_s"] for c in candidates)),
-            "reused": all(c["reused"] for c in candidates), "compute_s": cost}
+            "reused": all(c["reused"] for c in candidates), "compute_s": cost,
+            "derivatives": "/".join(sorted({c.get("derivatives", "unknown") for c in candidates}))}
 
 
-__all__ = ["pick_best", "ramp_costs", "solver_options"]
+__all__ = ["derivatives_used", "pick_best", "ramp_costs", "solver_options"]

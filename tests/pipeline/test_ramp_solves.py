@@ -145,3 +145,34 @@ def test_a_stored_ramp_solved_with_other_ipopt_options_is_solved_again(tmp_path,
     sol = rs._solve_cached(Problem(), path, [("simulation", lambda: {"source": "simulation"})], log)
     assert solved == [None] and sol.problem["solver_options"] == rs.solver_options()
     assert rs.solver_options({"max_iter": 300})["max_iter"] == 300 != rs.solver_options()["max_iter"]
+
+
+def test_the_stage_records_how_the_derivatives_were_evaluated(monkeypatch):
+    """Each solved ramp says whether its per-node derivatives were the compiled libraries; the stage counts them."""
+    class Fn:
+        def __init__(self, kind):
+            self.kind = kind
+
+        def is_a(self, name):
+            return name == "External" and self.kind == "C"
+
+    class Physics:
+        def __init__(self, kind):
+            self.kind = kind
+
+        def derivatives(self, weights):
+            return Fn(self.kind), Fn(self.kind)
+
+    class Problem:
+        weights = None
+
+    monkeypatch.setattr(rs.to, "node_physics", lambda problem: Physics("C"))
+    assert rs.derivatives_used(Problem()) == "compiled"
+    monkeypatch.setattr(rs.to, "node_physics", lambda problem: Physics("VM"))
+    assert rs.derivatives_used(Problem()) == "interpreted"
+    first = {("f", "up"): {"compute_s": 2.0, "reused": False, "derivatives": "compiled"},
+             ("f", "back"): {"compute_s": 1.0, "reused": True, "derivatives": "reused"},
+             ("r", "up"): {"compute_s": 0.0, "reused": False, "mirror_of": "f", "derivatives": "compiled"}}
+    mesh = {("f", "up"): {"compute_s": 3.0, "reused": False, "derivatives": "interpreted"}}
+    costs = rs.ramp_costs(first, mesh, 2)
+    assert costs["derivatives"] == {"compiled": 1, "interpreted": 1} and costs["solved_now_s"] == 5.0
