@@ -15,7 +15,6 @@ returned as it is (CasADi's interpreter: same results, slower) -- unless compili
 from __future__ import annotations
 
 import concurrent.futures
-import contextlib
 import hashlib
 import json
 import os
@@ -28,6 +27,8 @@ import warnings
 from pathlib import Path
 
 import casadi as ca
+
+from .locks import file_lock
 
 
 class CodegenError(RuntimeError):
@@ -98,7 +99,7 @@ def compile_functions(funs, enable: bool | None = None, native: bool = False,
             cache.mkdir(parents=True, exist_ok=True)
             so = cache / f"{name}_{digest}.so"
             if not so.exists():
-                with _file_lock(cache / f".{so.name}.lock"):
+                with file_lock(cache / f".{so.name}.lock"):
                     if not so.exists():          # another process may have compiled it while this one waited
                         _compile(compiler, flags, Path(tmp, f"{name}.c"), so)
         return [ca.external(n, str(so)) for n in names], True
@@ -122,22 +123,6 @@ def _compile(compiler: str, flags, source: Path, so: Path) -> None:
     tmp_side = side.with_name(f".{side.name}.{os.getpid()}.tmp")
     tmp_side.write_text(json.dumps({"compile_s": seconds, "flags": list(flags), "casadi": ca.__version__}))
     os.replace(tmp_side, side)
-
-
-@contextlib.contextmanager
-def _file_lock(path: Path):
-    """An exclusive advisory lock (``flock``) held while the block runs; where flock is missing, no lock."""
-    with open(path, "a") as fh:
-        try:
-            import fcntl
-        except ImportError:                      # not POSIX: concurrent compiles just duplicate work
-            yield
-            return
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 def compile_concurrently(groups, enable: bool | None = None, optimisation: str = "-O2") -> list[tuple[list, bool]]:

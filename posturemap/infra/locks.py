@@ -49,6 +49,19 @@ def _holder(path: Path) -> str:
 
 
 @contextlib.contextmanager
+def file_lock(path: str | Path):
+    """Hold an exclusive ``flock`` on the file ``path`` (created) for the ``with`` block, waiting as long as it
+    takes: for short critical sections between processes (one compile of a shared library, :mod:`.codegen`),
+    where :func:`folder_lock`'s timeout and one-lock-per-folder do not fit."""
+    with open(path, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield Path(path)
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+@contextlib.contextmanager
 def folder_lock(folder: str | Path, timeout: float | None = None):
     """Hold ``<folder>/.lock`` (the folder is created) for the ``with`` block; see the module docstring."""
     folder = Path(folder)
