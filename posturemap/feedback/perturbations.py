@@ -41,7 +41,9 @@ state and acceleration at the start of every 5-ms step for sensors and metrics.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
+import math
 
 import numpy as np
 import pinocchio as pin
@@ -196,9 +198,33 @@ def seed_push_limits(model) -> dict:
     return {"max_duration_s": 0.3, "max_amplitude_N": 0.1 * model.total_mass * GRAVITY}
 
 
-def _min_jerk(s):
-    s = np.clip(s, 0.0, 1.0)
+def _min_jerk(s, xp=np):
+    """Minimum-jerk (Flash & Hogan 1985) position, velocity and acceleration factors at phase s in [0, 1]
+    (clipped); ``xp``: :data:`numpy` for arrays, :class:`_Floats` for one float (numpy is ~1 us a call)."""
+    s = xp.clip(s, 0.0, 1.0)
     return (10 * s**3 - 15 * s**4 + 6 * s**5, (30 * s**2 - 60 * s**3 + 30 * s**4), (60 * s - 180 * s**2 + 120 * s**3))
+
+
+class _Floats:
+    """The numpy functions the hand's path formulas use, for one Python float (the simulator asks every step)."""
+    sin, cos, pi, minimum = staticmethod(math.sin), staticmethod(math.cos), math.pi, staticmethod(min)
+
+    @staticmethod
+    def clip(s, lo, hi):
+        return min(max(s, lo), hi)
+
+
+def _move_path(s, duration: float, lift_height: float, carry_ramp: float, xp=np):
+    """Factors of one move at phase ``s`` (float or array): (p, dp, ddp) of the minimum-jerk path (offset =
+    start + p d, velocity dp d / T, acceleration ddp d / T^2), the lift's vertical (z, dz, ddz) (zero for a
+    slide: ``lift_height`` 0) and the carrying fraction.  One formula for the simulator's float steps and the
+    vectorised post-processing."""
+    p, dp, ddp = _min_jerk(s, xp)
+    h, T = lift_height, duration
+    lift = (h * xp.sin(xp.pi * s) ** 2, h * xp.pi * xp.sin(2 * xp.pi * s) / T,
+            2 * h * xp.pi**2 * xp.cos(2 * xp.pi * s) / T**2)
+    carry = xp.clip(xp.minimum(s, 1 - s) / carry_ramp, 0.0, 1.0) if carry_ramp > 0 else 1.0 + 0 * s
+    return p, dp / T, ddp / T**2, lift, carry
 
 
 @dataclasses.dataclass(frozen=True)
@@ -223,29 +249,65 @@ class ReachingArm:
     lift_height: float = 0.05
     carry_ramp: float = 0.15
 
+    def __post_init__(self):
+        onsets = [mv.onset for mv in self.moves]
+        ends = [mv.onset + mv.duration for mv in self.moves]
+        if any(mv.duration <= 0 for mv in self.moves):
+            raise ValueError("every move needs a positive duration")
+        if any(b < a for a, b in zip(onsets, onsets[1:])) or any(o < e for e, o in zip(ends, onsets[1:])):
+            raise ValueError("the moves must follow one another (each starts when or after the one before ends)")
+        self._onsets, self._ends = onsets, ends
+
+    def _lift(self) -> float:
+        return self.lift_height if self.mode == "lift" else 0.0
+
+    def _move_at(self, t: float) -> int | None:
+        """Index of the move whose closed interval holds ``t`` (the earlier where two touch), or None."""
+        i = bisect.bisect_right(self._onsets, t) - 1
+        if i > 0 and t <= self._ends[i - 1]:
+            i -= 1
+        return i if i >= 0 and t <= self._ends[i] else None
+
     def hand(self, t: float):
         """(offset from rest (3), velocity (3), acceleration (3), carrying fraction, moving) at time t."""
-        for mv in self.moves:
-            if mv.onset <= t <= mv.onset + mv.duration:
-                s = (t - mv.onset) / mv.duration
-                p, dp, ddp = _min_jerk(s)
-                d = np.subtract(mv.end, mv.start)
-                pos = np.asarray(mv.start, float) + p * d
-                vel = dp * d / mv.duration
-                acc = ddp * d / mv.duration**2
-                if self.mode == "lift":
-                    h = self.lift_height
-                    pos = pos + np.array([0, 0, h * np.sin(np.pi * s) ** 2])
-                    vel = vel + np.array([0, 0, h * np.pi * np.sin(2 * np.pi * s) / mv.duration])
-                    acc = acc + np.array([0, 0, 2 * h * np.pi**2 * np.cos(2 * np.pi * s) / mv.duration**2])
-                r = self.carry_ramp
-                carry = float(np.clip(min(s, 1 - s) / r, 0.0, 1.0)) if r > 0 else 1.0
-                return pos, vel, acc, carry, True
-        last = np.zeros(3)
-        for mv in self.moves:
-            if t > mv.onset + mv.duration:
-                last = np.asarray(mv.end, float)
+        t = float(t)
+        i = self._move_at(t)
+        if i is not None:
+            mv = self.moves[i]
+            s = (t - mv.onset) / mv.duration
+            p, dp, ddp, (lz, ldz, lddz), carry = _move_path(s, mv.duration, self._lift(), self.carry_ramp, _Floats)
+            a, b = mv.start, mv.end
+            d = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
+            pos = np.array([a[0] + p * d[0], a[1] + p * d[1], a[2] + p * d[2] + lz])
+            vel = np.array([dp * d[0], dp * d[1], dp * d[2] + ldz])
+            acc = np.array([ddp * d[0], ddp * d[1], ddp * d[2] + lddz])
+            return pos, vel, acc, float(carry), True
+        done = bisect.bisect_left(self._ends, t)           # moves ended before t: at rest at the last one's end
+        last = np.asarray(self.moves[done - 1].end, float) if done else np.zeros(3)
         return last, np.zeros(3), np.zeros(3), 0.0, False
+
+    def hand_many(self, times):
+        """:meth:`hand` at every time of ``times`` (n,), vectorised: offsets, velocities, accelerations (n, 3),
+        carrying fractions and moving flags (n,).  Where moves overlap, the first move counts, as in :meth:`hand`."""
+        t = np.asarray(times, dtype=float).ravel()
+        pos, vel, acc = np.zeros((t.size, 3)), np.zeros((t.size, 3)), np.zeros((t.size, 3))
+        carry, moving = np.zeros(t.size), np.zeros(t.size, bool)
+        for mv in self.moves:                       # at rest: the end of the last finished move
+            pos[t > mv.onset + mv.duration] = np.asarray(mv.end, float)
+        for mv in self.moves:
+            sel = (mv.onset <= t) & (t <= mv.onset + mv.duration) & ~moving
+            if not sel.any():
+                continue
+            s = (t[sel] - mv.onset) / mv.duration
+            p, dp, ddp, lift, c = _move_path(s, mv.duration, self._lift(), self.carry_ramp)
+            a, d = np.asarray(mv.start, float), np.subtract(mv.end, mv.start)
+            pos[sel] = a + p[:, None] * d
+            vel[sel] = dp[:, None] * d
+            acc[sel] = ddp[:, None] * d
+            for col, k in zip(lift, (pos, vel, acc)):
+                k[sel, 2] += col
+            carry[sel], moving[sel] = c, True
+        return pos, vel, acc, carry, moving
 
     def active(self, t0: float, t1: float) -> bool:
         """Whether the arm may push at some time in [t0, t1]: during a move (closed); at rest its force is zero."""
@@ -263,9 +325,9 @@ class ReachingArm:
         if self.mode == "lift":
             f = f + carry * m * (G_VEC - acc)
         else:
-            speed = np.linalg.norm(vel[:2])
+            speed = math.hypot(vel[0], vel[1])
             along = vel[:2] / speed if speed > 1e-9 else np.zeros(2)
-            f[:2] += -m * acc[:2] - self.friction * m * GRAVITY * np.tanh(speed / 0.02) * along
+            f[:2] += -m * acc[:2] - self.friction * m * GRAVITY * math.tanh(speed / 0.02) * along
         return f
 
     def generalized_force(self, t, q, dyn) -> np.ndarray:
@@ -278,6 +340,10 @@ class ReachingArm:
     def com_correction(self, t) -> np.ndarray:
         """Whole-body CoM acceleration added by the moving arm (m/s^2): m_arm a_hand / M."""
         return self.arm_mass * self.hand(t)[2] / self.body_mass
+
+    def com_corrections(self, times) -> np.ndarray:
+        """:meth:`com_correction` at every time of ``times`` (n,): (n, 3), vectorised."""
+        return self.arm_mass * self.hand_many(times)[2] / self.body_mass
 
     def onsets(self) -> np.ndarray:
         return np.array([mv.onset for mv in self.moves])
@@ -357,10 +423,12 @@ def run_trial(sim: Simulator, controller, loads=(), z0=None, duration: float | N
         sim = for_duration(sim, duration)
     res = sim.run(controller, z0=z0, label=label, loads=loads)
     tr = dyn.trajectory()
-    q = np.array([dyn.q_from_z(z) for z in tr["z"]])
+    q = dyn.model.kin.to_pinocchio_many(tr["z"])
     acc = com_accelerations(sim.model, q, tr["v"], tr["vdot"])
     for load in loads:
-        if hasattr(load, "com_correction"):
+        if hasattr(load, "com_corrections"):
+            acc = acc + load.com_corrections(tr["t"])
+        elif hasattr(load, "com_correction"):
             acc = acc + np.array([load.com_correction(t) for t in tr["t"]])
     # support force at the same 5-ms instants: the record is every 10 ms, hold the last value
     idx = np.clip(np.searchsorted(res.t, tr["t"], side="right") - 1, 0, len(res.t) - 1)

@@ -21,6 +21,8 @@ to Pinocchio's ``q``.  Joint angles keep Pinocchio's order.
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 import numpy as np
 import pinocchio as pin
@@ -58,6 +60,17 @@ def joint_axis(joint) -> tuple[str, np.ndarray]:
     if name == "JointModelPrismaticUnaligned":
         return "prismatic", np.array(joint.extract().axis)
     return "freeflyer", None
+
+
+def rpy_quaternion(roll, pitch, yaw, xp=np):
+    """The unit quaternion (x, y, z, w) of R = Rz(yaw) Ry(pitch) Rx(roll) (``pin.rpy.rpyToMatrix``'s convention)
+    from the half angles, q = q_z q_y q_x: Pinocchio's conversion (through the matrix) up to the quaternion's sign
+    (the same sign in standing postures; tested).  ``xp``: :mod:`math` for floats, :mod:`numpy` for arrays."""
+    cr, sr = xp.cos(0.5 * roll), xp.sin(0.5 * roll)
+    cp, sp = xp.cos(0.5 * pitch), xp.sin(0.5 * pitch)
+    cy, sy = xp.cos(0.5 * yaw), xp.sin(0.5 * yaw)
+    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy)
 
 
 class KinematicsFunctions:
@@ -139,8 +152,20 @@ class KinematicsFunctions:
             raise ValueError(f"z has {z.size} entries, the model needs {self.nz}")
         if not self.floating:
             return z.copy()
-        quat = pin.Quaternion(pin.rpy.rpyToMatrix(z[3:6]))
-        return np.concatenate([z[0:3], quat.coeffs(), z[6:]])
+        q = np.empty(self.nz + 1)
+        q[0:3] = z[0:3]
+        q[3:7] = rpy_quaternion(z[3], z[4], z[5], math)      # math: a third of Pinocchio's conversion's cost
+        q[7:] = z[6:]
+        return q
+
+    def to_pinocchio_many(self, Z) -> np.ndarray:
+        """:meth:`to_pinocchio` of every row of ``Z`` (n, nz): (n, nq), vectorised."""
+        Z = np.atleast_2d(np.asarray(Z, dtype=float))
+        if Z.shape[1] != self.nz:
+            raise ValueError(f"z has {Z.shape[1]} entries, the model needs {self.nz}")
+        if not self.floating:
+            return Z.copy()
+        return np.hstack([Z[:, 0:3], np.stack(rpy_quaternion(Z[:, 3], Z[:, 4], Z[:, 5], np), axis=1), Z[:, 6:]])
 
     def from_pinocchio(self, q) -> np.ndarray:
         q = np.asarray(q, dtype=float).ravel()

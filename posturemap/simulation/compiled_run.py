@@ -17,6 +17,7 @@ checks both engines give the same run (CoM within 1e-9 m).
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -149,7 +150,7 @@ def run_compiled(sim, controller, plan) -> dict:
             continue
         z, v = x[:nz], x[nz:nz + nv]
         t = k * T
-        if not np.all(np.isfinite(x[:nz + nv])):
+        if not math.isfinite(x[:nz + nv].sum()) and not np.all(np.isfinite(x[:nz + nv])):   # (cheap test first)
             failure, n_valid = failure_at(t, z, v, np.zeros(3), 0.0, np.inf), k
             break
         checked = k % ce == 0                    # a controller update: the step's start is checked here (else
@@ -202,6 +203,10 @@ def run_compiled(sim, controller, plan) -> dict:
 
 def _first_failure(Y, rows, j0: int, j1: int, com0_z: float, fall_drop: float, T: float) -> tuple[str | None, int]:
     """(why, step) of the first step in [j0, j1) whose outputs show a non-finite state or a fall, or (None, j1)."""
+    if j1 - j0 == 1:            # one step (a run stepping one by one): a cheap test first, the full one if it fails
+        z_com = Y[rows["com"].start + 2, j0]
+        if math.isfinite(Y[rows["z"].start:rows["v"].stop, j0].sum()) and not com0_z - z_com > fall_drop:
+            return None, j1
     zv = Y[rows["z"].start:rows["v"].stop, j0:j1]
     bad = ~np.isfinite(zv).all(axis=0) | (com0_z - Y[rows["com"].start + 2, j0:j1] > fall_drop)
     if not bad.any():

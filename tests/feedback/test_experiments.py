@@ -1,5 +1,7 @@
 """Seed 000's perturbations and protocols on the simulator: reaching, pushes, loading change, tuning helpers."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -47,6 +49,26 @@ def test_reaching_arm_paths_and_loads(ctx):
     assert f[1] < 0 and f[2] == 0.0
     tune = reaching_arm(m, z, "ap", "slide", n_shifts=3, return_immediately=True)
     assert len(tune.moves) == 6 and tune.object_mass < 0.1
+
+
+def test_reaching_arm_vectorised_path_is_the_per_step_one(ctx):
+    """hand_many / com_corrections (the trial's post-processing) give what hand / com_correction (the simulator's
+    steps) give at every 5-ms instant, touching moves and rest included; moves that overlap are refused."""
+    m, z = ctx.setup.model, ctx.z_quiet
+    for axis, mode, back in (("ap", "lift", False), ("ml", "slide", False), ("ap", "slide", True)):
+        arm = reaching_arm(m, z, axis, mode, n_shifts=3, return_immediately=back, rng=np.random.default_rng(3),
+                           jitter=0.1)
+        t = np.r_[np.arange(0.0, arm.onsets()[-1] + 2.0, 0.005), [mv.onset + mv.duration for mv in arm.moves]]
+        many = arm.hand_many(t)
+        for i, ti in enumerate(t):
+            one = arm.hand(ti)
+            for k in range(3):
+                assert np.allclose(many[k][i], one[k], rtol=0, atol=1e-12), (axis, mode, ti, k)
+            assert many[3][i] == pytest.approx(one[3], abs=1e-12) and bool(many[4][i]) == one[4]
+        assert np.allclose(arm.com_corrections(t), [arm.com_correction(ti) for ti in t], rtol=0, atol=1e-12)
+    mv = arm.moves[0]
+    with pytest.raises(ValueError, match="follow one another"):
+        dataclasses.replace(arm, moves=(mv, dataclasses.replace(mv, onset=mv.onset + 0.5 * mv.duration)))
 
 
 def test_loaded_dynamics_obeys_newton(ctx):

@@ -79,6 +79,22 @@ def test_frame_placements_and_jacobians_match_pinocchio(models, name, frames, rn
             assert np.max(np.abs(np.array(jac(z)) - J @ T)) < TOL
 
 
+def test_quaternion_from_roll_pitch_yaw_is_pinocchios(human, rng):
+    """to_pinocchio's half-angle quaternion is the one through pin.rpy.rpyToMatrix, up to its sign, and of that
+    sign in standing postures; to_pinocchio_many is to_pinocchio row by row."""
+    kin = human.kin
+    Z = np.array([_random_z(kin, rng) for _ in range(200)])
+    for z in Z:
+        q = kin.to_pinocchio(z)[3:7]
+        ref = pin.Quaternion(pin.rpy.rpyToMatrix(z[3:6])).coeffs()
+        assert min(np.abs(q - ref).max(), np.abs(q + ref).max()) < 1e-15
+        if np.all(np.abs(z[3:6]) < 0.5):
+            assert np.abs(q - ref).max() < 1e-15
+    assert np.array_equal(kin.to_pinocchio_many(Z), np.array([kin.to_pinocchio(z) for z in Z]))
+    with pytest.raises(ValueError, match="entries"):
+        kin.to_pinocchio_many(np.zeros((2, 3)))
+
+
 def test_coordinate_round_trip(human, rng):
     kin = human.kin
     for _ in range(20):
