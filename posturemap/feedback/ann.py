@@ -14,7 +14,9 @@ errors, mu starting at 1e-3, times 0.1 after a successful step and 10 after a
 failed one, mu_max 1e10, minimum gradient 1e-7).  J'J and J'e are assembled
 exactly from the network's analytic Jacobian without forming J (its block
 structure: output layer kron(I_O, Phi'Phi), hidden layer (Z'Z) o (W2'W2 (x) 1)),
-so an epoch costs a few milliseconds even with 10^4 points x 12 outputs.
+so an epoch costs a few milliseconds even with 10^4 points x 12 outputs; each epoch starts from the residuals
+its predecessor's step test computed (measured: 116,512 points x 18 outputs, 60 epochs, 6.6 -> 4.3 s, the same
+bits).
 Early stopping on the validation set: stop after ``max_fail`` consecutive epochs
 without a new validation minimum (the seed: 250) or at ``max_epochs`` (the seed:
 10,000; default here 500: on our maps the validation error changes by < 5 % between
@@ -97,26 +99,36 @@ def _forward(theta, Xn, n_out):
     return H, H @ W2.T + b2                    # (N, O)
 
 
-def _normal_equations(theta, Xn, Yn, n_out):
+def _residuals(theta, Xn, Yn, n_out):
+    """(hidden outputs H (N, 18), residuals E = net(X) - Y (N, O)) -- what :func:`_normal_equations` needs."""
+    H, E = _forward(theta, Xn, n_out)
+    E -= Yn.T
+    return H, E
+
+
+def _normal_equations(theta, Xn, Yn, n_out, residuals=None):
     """(J'J, J'e, SSE) of the residuals e = net(X) - Y, exactly, without forming J.
 
     ``Xn`` (2, N), ``Yn`` (O, N); fastest when their transposes are C-contiguous (:func:`_train` passes them so:
-    every product below then runs over contiguous (N, .) arrays)."""
+    every product below then runs over contiguous (N, .) arrays).  ``residuals``: :func:`_residuals` at ``theta``
+    when already computed (the training's step test computed them: the same numbers, a third of the cost)."""
     W1, b1, W2, b2 = _unpack(theta, n_out)
     N, S = Xn.shape[1], N_HIDDEN
     XT = Xn.T                                              # (N, 2)
     G = np.empty((N, 4 * S + 1))                           # [Z, H, 1], Z[:, (k, i)] = d_k u_i with u = [x, 1]
-    H = np.tanh(XT @ W1.T + b1)                            # (N, 18)
+    H, E = _residuals(theta, Xn, Yn, n_out) if residuals is None else residuals     # (N, 18), (N, O)
     G[:, 3 * S:4 * S] = H
     G[:, 4 * S] = 1.0
-    E = H @ W2.T + b2
-    E -= Yn.T                                              # (N, O)
     D = 1.0 - H * H                                        # (N, 18)
     U = np.empty((N, 3))
     U[:, 0:2] = XT
     U[:, 2] = 1.0
-    # written into G through a view (were it a copy, G would keep garbage and the finite-difference test fail)
-    np.multiply(D[:, :, None], U[:, None, :], out=G[:, :3 * S].reshape(N, S, 3))
+    # written into G through a view (were it a copy, G would keep garbage and the finite-difference test fail),
+    # one input column at a time (a third of the cost of one broadcast over (N, 18, 3); the same products)
+    Z = G[:, :3 * S].reshape(N, S, 3)
+    np.multiply(D, XT[:, 0:1], out=Z[:, :, 0])
+    np.multiply(D, XT[:, 1:2], out=Z[:, :, 1])
+    Z[:, :, 2] = D
     GG = G.T @ G                                           # one product gives Z'Z, Z'Phi and Phi'Phi (Phi = [h, 1])
     ZZ, ZPhi, PhiPhi = GG[:3 * S, :3 * S], GG[:3 * S, 3 * S:], GG[3 * S:, 3 * S:]
     C = W2.T @ W2                                          # (18, 18)
@@ -348,19 +360,23 @@ def _train(X, Y, output_names, settings, polygon, metadata) -> AnnMap:
     sizes = {name: sum(y.size for _, y in chunks) for name, chunks in data.items()}
     pool = concurrent.futures.ThreadPoolExecutor(TRAIN_CHUNKS)
 
+    kept = {}              # the training set's residuals at the last tested parameters: the next epoch's start
+
     def chunk_sse(th, x, y):
-        e = _forward(th, x, O)[1]
-        e -= y.T
-        return float(np.einsum("ij,ij->", e, e))
+        return _residuals(th, x, y, O)
 
     def sse_of(th, part):
-        return sum(pool.map(lambda c: chunk_sse(th, *c), data[part]))
+        res = list(pool.map(lambda c: chunk_sse(th, *c), data[part]))
+        if part == "train":
+            kept["theta"], kept["residuals"] = th, res
+        return sum(float(np.einsum("ij,ij->", e, e)) for _, e in res)
 
     def mse(th, part):
         return sse_of(th, part) / sizes[part]
 
     def normal_equations(th):
-        parts = list(pool.map(lambda c: _normal_equations(th, *c, O), data["train"]))
+        res = kept["residuals"] if kept.get("theta") is th else [None] * len(data["train"])
+        parts = list(pool.map(lambda c, r: _normal_equations(th, *c, O, r), data["train"], res))
         return sum(p[0] for p in parts[1:]) + parts[0][0], sum(p[1] for p in parts[1:]) + parts[0][1], \
             sum(p[2] for p in parts)
 
