@@ -35,6 +35,7 @@ Axes: x anterior (AP, + forward), y left (ML, + left), SI units (m/s^2).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 from scipy.signal import butter, sosfiltfilt
 import numpy as np
@@ -302,9 +303,17 @@ class TrialVariability:
         if self.noise_mm_s2 > 0:
             acc += rng.normal(0, 1e-3 * self.noise_mm_s2, acc.shape)
         if self.lowpass_hz > 0:
-            sos = butter(4, self.lowpass_hz, fs=rate_hz, output="sos")
-            acc = sosfiltfilt(sos, acc, axis=0)
+            acc = sosfiltfilt(_lowpass(self.lowpass_hz, rate_hz), acc, axis=0)
         return acc
+
+
+@functools.lru_cache(maxsize=8)
+def _lowpass(cutoff_hz: float, rate_hz: float) -> np.ndarray:
+    """The 4th-order Butterworth low-pass (second-order sections) of :meth:`TrialVariability.measure`, designed
+    once per (cutoff, rate): every trial filters with it (the design cost ~ the trial's own post-processing)."""
+    sos = butter(4, cutoff_hz, fs=rate_hz, output="sos")
+    sos.flags.writeable = False
+    return sos
 
 
 def channel_trials(setup: StandingSetup, sim, z_quiet, channel: str, n_trials: int, rng,

@@ -187,10 +187,7 @@ class PelvisPush:
         f = self.force(t)
         if not f.any():
             return np.zeros(dyn.nv)
-        pm, data = dyn.pm, dyn.data
-        pin.framesForwardKinematics(pm, data, q)
-        p = data.oMf[pm.getFrameId(self.frame)].translation
-        return dyn.point_jacobian(q, self.frame, p).T @ f
+        return dyn.point_jacobian(q, self.frame).T @ f        # at the frame's origin
 
 
 def seed_push_limits(model) -> dict:
