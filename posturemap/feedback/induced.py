@@ -303,7 +303,7 @@ class TrialVariability:
         if self.noise_mm_s2 > 0:
             acc += rng.normal(0, 1e-3 * self.noise_mm_s2, acc.shape)
         if self.lowpass_hz > 0:
-            acc = sosfiltfilt(_lowpass(self.lowpass_hz, rate_hz), acc, axis=0)
+            acc = sosfiltfilt(_lowpass(self.lowpass_hz, rate_hz).copy(), acc, axis=0)    # (SciPy writes to it)
         return acc
 
 
@@ -311,9 +311,7 @@ class TrialVariability:
 def _lowpass(cutoff_hz: float, rate_hz: float) -> np.ndarray:
     """The 4th-order Butterworth low-pass (second-order sections) of :meth:`TrialVariability.measure`, designed
     once per (cutoff, rate): every trial filters with it (the design cost ~ the trial's own post-processing)."""
-    sos = butter(4, cutoff_hz, fs=rate_hz, output="sos")
-    sos.flags.writeable = False
-    return sos
+    return butter(4, cutoff_hz, fs=rate_hz, output="sos")
 
 
 def channel_trials(setup: StandingSetup, sim, z_quiet, channel: str, n_trials: int, rng,
