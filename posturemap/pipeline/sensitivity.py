@@ -24,6 +24,10 @@ uses its own statics, baseline and activation map (fitted as the default's), wri
 a fall is an outcome (``failed``), not an error.  The default body's five shifts are the protocol
 stage's when its ``protocol_summary.json`` is current (same spec, maps and gains), else run here.
 
+The right-side shifts of a variant are its left-side ones mirrored (every element is bilateral and the body
+mirror-symmetric) once its check pair -- baseline to the right and to the left -- agrees within the gain
+search's mirror tolerance; otherwise they run (``mirror`` in each variant's row says which).
+
 Writes ``<subject_dir>/sensitivity.json`` (checksummed, cached by the hash of its inputs).
 """
 from __future__ import annotations
@@ -45,8 +49,9 @@ from ..model.standing import human_model, human_model_hash
 from ..muscles.statics import StaticsSettings
 from ..posture.grid import load_grid
 from ..posture.polymap import load_map
-from ..simulation.protocol import (CONDITIONS, TARGETS, ProtocolContext, ProtocolSpec, run_one, spec_from_artifacts,
-                                   steady_effort)
+from ..simulation.gain_search import MIRROR_TOLERANCE
+from ..simulation.protocol import (CONDITIONS, MIRROR_IMAGES, TARGETS, ProtocolContext, ProtocolSpec, run_one,
+                                   spec_from_artifacts, steady_effort)
 from ..simulation.stability import follower_stiffness, muscle_stiffness, stance_stability
 from ..simulation.upper_limb import UpperLimbGains
 from .folders import locked, subject_source
@@ -174,8 +179,8 @@ class _Inputs:
 
     def key(self, gains: UpperLimbGains, elements) -> str:
         files = [self.spec.joint_map_path, self.spec.activation_map_path, self.dir / "statics.json"]
-        return input_hash(SCHEMA, 1, self.spec.identity(), [Path(f).read_text() for f in files], self.grid["key"],
-                          gains.to_dict(), [dataclasses.asdict(e) for e in elements], STEADY_S)
+        return input_hash(SCHEMA, 2, self.spec.identity(), [Path(f).read_text() for f in files], self.grid["key"],
+                          gains.to_dict(), [dataclasses.asdict(e) for e in elements], STEADY_S, MIRROR_CHECK)
 
     def variant(self, element: str, value: float) -> tuple[ProtocolSpec, dict | None]:
         """The variant's protocol spec and (strength and passive variants) its own statics."""
@@ -203,6 +208,39 @@ class _Inputs:
                                    baseline_activations=own.baseline_activations,
                                    config=dataclasses.replace(config, passive=passive))
         return spec, statics
+
+
+MIRROR_CHECK = ("baseline", "right")       # the run whose left-side image checks a variant's mirror symmetry
+
+
+def mirror_plan(targets) -> dict:
+    """{right-side target: its left-side image} for the mirror pairs in ``targets``."""
+    return {t: MIRROR_IMAGES[t] for t in targets if MIRROR_IMAGES.get(t) in targets}
+
+
+def shift_runs(mirror: dict | None) -> list[tuple[str, str]]:
+    """The (condition, target) runs a variant's shifts start with: all of them without a mirror plan; else
+    the left side and the check pair's right side (:data:`MIRROR_CHECK`)."""
+    return [(c, t) for c in SHIFT_CONDITIONS for t in TARGETS
+            if mirror is None or t not in mirror or (c, t) == MIRROR_CHECK]
+
+
+def mirror_shifts(mirror: dict | None, done: dict) -> dict:
+    """What a variant's right-side shifts are, from its first runs ``done`` {(condition, target): metrics}:
+    ``mirrored`` {(condition, right target): left image} when the check pair's mean efforts agree within
+    :data:`~posturemap.simulation.gain_search.MIRROR_TOLERANCE` (relative) and neither fell, else the
+    right-side runs still to ``run``."""
+    if mirror is None:
+        return {"check": None, "passed": False, "mirrored": {}, "run": []}
+    c, right = MIRROR_CHECK
+    a, b = done[c, mirror[right]], done[c, right]
+    ok = not (a["failed"] or b["failed"])
+    rel = abs(a["mean_effort_N"] - b["mean_effort_N"]) / max(abs(a["mean_effort_N"]), 1e-12) if ok else None
+    passed = bool(ok and rel <= MIRROR_TOLERANCE)
+    missing = [(cc, t) for cc in SHIFT_CONDITIONS for t in mirror if (cc, t) not in done]
+    return {"check": f"{c} {right} vs {mirror[right]}", "relative_difference": rel, "tolerance": MIRROR_TOLERANCE,
+            "passed": passed, "mirrored": {k: mirror[k[1]] for k in missing} if passed else {},
+            "run": [] if passed else missing}
 
 
 def _default_shifts(inputs: _Inputs, gains: UpperLimbGains) -> dict | None:
@@ -275,6 +313,10 @@ def _sensitivity(subject_dir, gains, spec, elements, scheduler, workers) -> dict
                                            "statics": st}
     default_shifts = _default_shifts(inputs, gains)
     gv = gains.as_vector().tolist()
+    # the right-side shifts are the left-side ones mirrored (every element is bilateral, the body mirror-
+    # symmetric) once one pair agrees: per variant the check pair runs both sides, the other right-side runs
+    # only if it disagrees (mirror_shifts)
+    mirror = mirror_plan(TARGETS) if ProtocolContext.get(inputs.spec).model.has_mirror else None
     with make_executor(scheduler, workers, label="sensitivity runs") as ex:
         futures = {}
         for rid, r in rows.items():
@@ -282,18 +324,31 @@ def _sensitivity(subject_dir, gains, spec, elements, scheduler, workers) -> dict
                 futures[rid, "neutral", c] = ex.submit(neutral_run, r["spec"], c, gv)
             if rid == "default" and default_shifts is not None:
                 continue
-            for c in SHIFT_CONDITIONS:
-                for t in TARGETS:
-                    futures[rid, c, t] = ex.submit(run_one, r["spec"], c, t, gv, None)
+            for c, t in shift_runs(mirror):
+                futures[rid, c, t] = ex.submit(run_one, r["spec"], c, t, gv, None)
         stability = {rid: _stability(r["spec"], gains) for rid, r in rows.items()}
         done = {k: f.result() for k, f in futures.items()}
+        mirrors = {}
+        for rid, r in rows.items():
+            if rid == "default" and default_shifts is not None:
+                continue
+            mirrors[rid] = mirror_shifts(mirror, {k[1:]: v for k, v in done.items() if k[0] == rid and k[1] != "neutral"})
+            for c, t in mirrors[rid].pop("run"):          # the check disagreed: the right side runs as well
+                futures[rid, c, t] = ex.submit(run_one, r["spec"], c, t, gv, None)
+        done.update({k: f.result() for k, f in futures.items() if k not in done})
+        for rid, m in mirrors.items():
+            for (c, t), src in m["mirrored"].items():
+                done[rid, c, t] = dict(done[rid, c, src], mirror_of=src)
     reused = default_shifts is not None
-    out_rows = [_row(rid, r, inputs, default_shifts if rid == "default" and reused else
-                     {c: {t: done[rid, c, t] for t in TARGETS} for c in SHIFT_CONDITIONS},
-                     stability[rid], {c: done[rid, "neutral", c] for c in CONDITIONS},
-                     "protocol_summary.json" if rid == "default" and reused else "this stage")
+    out_rows = [{**_row(rid, r, inputs, default_shifts if rid == "default" and reused else
+                        {c: {t: done[rid, c, t] for t in TARGETS} for c in SHIFT_CONDITIONS},
+                        stability[rid], {c: done[rid, "neutral", c] for c in CONDITIONS},
+                        "protocol_summary.json" if rid == "default" and reused else "this stage"),
+                 "mirror": {k: v for k, v in mirrors[rid].items() if k != "mirrored"} | {
+                     "mirrored_runs": sorted(f"{c} {t}" for c, t in mirrors[rid]["mirrored"])}
+                 if rid in mirrors else None}
                 for rid, r in rows.items()]
-    summary = {"schema": SCHEMA, "schema_version": 1, "key": key, "gains": gains.to_dict(),
+    summary = {"schema": SCHEMA, "schema_version": 2, "key": key, "gains": gains.to_dict(),
                "gains_source": gains_source,
                "timing": dataclasses.asdict(inputs.spec.timing), "steady_window_s": STEADY_S,
                "shift_conditions": list(SHIFT_CONDITIONS), "targets": list(TARGETS),

@@ -89,7 +89,46 @@ def test_the_default_body_reuses_the_current_protocol_stage(stage):
     assert default["shifts_from"] == "protocol_summary.json"
     for c in ("baseline", "posture_follower"):
         assert default["shifts"][c]["efforts_N"] == protocol["efforts_N"][c]
-    assert s["n_runs"] == 8 * 3 + 7 * 2 * 5      # neutral runs for all, shifts for all but the default
+    # neutral runs for all; shifts for all but the default: the left side and one right-side check run, and
+    # the other right-side runs where the check disagreed
+    failed = sum(not r["mirror"]["passed"] for r in s["variants"] if r["id"] != "default")
+    assert s["n_runs"] == 8 * 3 + 7 * (2 * 3 + 1) + 3 * failed
+
+
+def test_right_side_shifts_are_the_checked_mirror_images(stage):
+    s = stage[-1]
+    for r in s["variants"]:
+        if r["id"] == "default":
+            assert r["mirror"] is None
+            continue
+        m = r["mirror"]
+        assert m["check"] == "baseline right vs left" and m["tolerance"] == 1e-3
+        assert m["passed"] == (m["relative_difference"] <= 1e-3)
+        b = r["shifts"]["baseline"]["efforts_N"]
+        assert abs(b["right"] - b["left"]) / b["left"] == pytest.approx(m["relative_difference"])
+        if not m["passed"]:          # (the tiny grid's maps are not exactly symmetric: most variants run all)
+            assert m["mirrored_runs"] == []
+            continue
+        assert m["mirrored_runs"] == ["baseline right_diagonal", "posture_follower right",
+                                      "posture_follower right_diagonal"]
+        for c in ("baseline", "posture_follower"):
+            e = r["shifts"][c]["efforts_N"]
+            assert e["right_diagonal"] == e["left_diagonal"]
+    assert any(r["mirror"] and r["mirror"]["passed"] for r in s["variants"])
+
+
+def test_a_check_that_disagrees_runs_the_right_side():
+    mirror = sensitivity.mirror_plan(("forward", "left", "left_diagonal", "right", "right_diagonal"))
+    run = {"failed": False, "mean_effort_N": 10.0}
+    done = {(c, t): run for c, t in sensitivity.shift_runs(mirror)}
+    assert len(done) == 7 and sensitivity.mirror_shifts(mirror, done)["passed"]
+    done["baseline", "right"] = {"failed": False, "mean_effort_N": 10.1}
+    m = sensitivity.mirror_shifts(mirror, done)
+    assert not m["passed"] and m["mirrored"] == {} and sorted(m["run"]) == [
+        ("baseline", "right_diagonal"), ("posture_follower", "right"), ("posture_follower", "right_diagonal")]
+    done["baseline", "right"] = {"failed": True, "mean_effort_N": float("nan")}
+    assert not sensitivity.mirror_shifts(mirror, done)["passed"]
+    assert len(sensitivity.shift_runs(None)) == 10
 
 
 def test_a_rerun_reuses_the_artifact_and_the_study_writes_its_table(stage, monkeypatch):
