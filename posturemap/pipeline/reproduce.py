@@ -15,6 +15,7 @@ import logging
 import time
 from pathlib import Path
 
+from ..infra.executors import make_executor
 from .compute_ledger import update_ledger
 from .folders import locked, stage_dir
 from .lower_bound import LowerBoundSettings, run_lower_bound_stage
@@ -40,15 +41,30 @@ STUDIES_HTML = ("postures_page",)
 SOURCE_ROOT = Path(__file__).resolve().parents[2]
 
 
-def run_studies(results: Path, subject_dir: Path, names=STUDIES) -> list[Path]:
-    """Run the named studies (thin scripts: read artifacts, draw) into ``results``; the files written."""
-    written = []
-    for name in names:
-        t = time.perf_counter()
-        module = importlib.import_module(f"posturemap.studies.{name}")
-        written += [Path(p) for p in module.main(Path(results), Path(subject_dir))]
-        log.info("study %s: %.1f s", name, time.perf_counter() - t)
+def run_study(name: str, results: str, subject_dir: str) -> list[str]:
+    """One study (a thin script: read artifacts, draw) into ``results``: the files it wrote (a worker task)."""
+    t = time.perf_counter()
+    module = importlib.import_module(f"posturemap.studies.{name}")
+    written = [str(p) for p in module.main(Path(results), Path(subject_dir))]
+    log.info("study %s: %.1f s", name, time.perf_counter() - t)
     return written
+
+
+def run_studies(results: Path, subject_dir: Path, names=STUDIES, *, scheduler=None, workers=None) -> list[Path]:
+    """Run the named studies into ``results``; the files written, in the order of ``names``.  With ``workers``
+    other than 1 (or a ``scheduler``) they run in parallel on the executor -- each reads only the stages'
+    artifacts and writes its own files, so the files do not depend on the order -- except those that draw
+    with meshcat (a study module's ``IN_PROCESS = True``), which run here meanwhile: a ZMQ context is not
+    safe to fork, and a later run's forked workers would inherit this process's."""
+    names = tuple(names)
+    if len(names) < 2 or (workers == 1 and scheduler is None):
+        return [Path(p) for name in names for p in run_study(name, str(results), str(subject_dir))]
+    here = {n for n in names if getattr(importlib.import_module(f"posturemap.studies.{n}"), "IN_PROCESS", False)}
+    with make_executor(scheduler, workers, label="studies") as ex:
+        futures = {n: ex.submit(run_study, n, str(results), str(subject_dir)) for n in names if n not in here}
+        done = {n: run_study(n, str(results), str(subject_dir)) for n in names if n in here}
+        done.update({n: f.result() for n, f in futures.items()})
+    return [Path(p) for n in names for p in done[n]]
 
 
 def run_trajopt(cfg: dict, out: Path, *, scheduler=None, workers=None) -> list[Path]:
@@ -88,13 +104,13 @@ def _reproduce(cfg, stage_cfg, scheduler, workers, progress, seed000, html) -> d
         run_sensitivity_stage(out, scheduler=scheduler, workers=workers)
         timings[f"{out.name}/sensitivity"] = time.perf_counter() - t
     t = time.perf_counter()
-    written += run_studies(results, out, STUDIES if human else STUDIES[:3])
+    written += run_studies(results, out, STUDIES if human else STUDIES[:3], scheduler=scheduler, workers=workers)
     timings["studies"] = time.perf_counter() - t
     if human and seed000:
         s0 = run_seed000_stages(cfg, results, out)
         timings.update({f"seed000/{k}": v for k, v in s0["timings_s"].items()})
         t = time.perf_counter()
-        written += run_studies(results, Path(s0["out"]).parent, STUDIES_000)
+        written += run_studies(results, Path(s0["out"]).parent, STUDIES_000, scheduler=scheduler, workers=workers)
         timings["studies_seed000"] = time.perf_counter() - t
         written += run_accel_export_stage(Path(s0["out"]), cfg["seed000"]["subject"])
     if human:

@@ -38,6 +38,9 @@ PAPER = {"follower_vs_ul": "-50 %", "follower_vs_baseline": "-34 %", "baseline_v
          "steady_ul_alone": "90-100 N", "steady_stimulated": "40-50 N"}
 
 
+# drawn with meshcat (ZMQ): runs in the reproducing process, not a forked worker (pipeline.reproduce)
+IN_PROCESS = True
+
 def load_runs(subject_dir: Path) -> dict:
     folder = subject_dir / "simulations"
     return {(c, t): SimulationResult.load(folder / f"{c}_{t}.npz") for c in CONDITIONS for t in TARGETS}

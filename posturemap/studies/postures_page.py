@@ -12,6 +12,9 @@ from posturemap.posture.grid import ModelSpec, load_grid
 from ._common import figure_path, run_as_script
 
 
+# drawn with meshcat (ZMQ): runs in the reproducing process, not a forked worker (pipeline.reproduce)
+IN_PROCESS = True
+
 def main(results: Path, subject_dir: Path) -> list[Path]:
     grid = load_grid(Path(subject_dir) / "postures.json")
     model = ModelSpec(**grid["model"]["spec"]).build()
