@@ -22,13 +22,14 @@ import platform
 import shutil
 import subprocess
 import tempfile
+import threading
 import time
 import warnings
 from pathlib import Path
 
 import casadi as ca
 
-from .locks import file_lock
+from .locks import file_lock, try_file_lock
 
 
 class CodegenError(RuntimeError):
@@ -61,8 +62,36 @@ def _cpu_identity() -> str:
     return "\n".join(dict.fromkeys(keep)) or platform.machine()
 
 
+class CompilePending(RuntimeError):
+    """The library is being compiled by another process or thread (``compile_functions(..., wait=False)``)."""
+
+
+_LIBRARIES: dict = {}        # (ids of the functions, flags) -> library path: the source is generated once
+
+
+def _generate(funs, flags, native: bool, tmp: str) -> Path:
+    """Write the C of ``funs`` (one file, named after the first) into ``tmp``; the library path its hash names."""
+    name = funs[0].name()
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+    for f in funs:
+        cg.add(f)
+    cg.generate(tmp + os.sep)
+    src = Path(tmp, f"{name}.c").read_text()
+    salt = ca.__version__ + " ".join(flags) + (_cpu_identity() if native else "")
+    digest = hashlib.sha256((src + salt).encode()).hexdigest()[:20]
+    return cache_dir() / f"{name}_{digest}.so"
+
+
+def _library_path(funs, flags, native: bool) -> Path:
+    key = (tuple(id(f) for f in funs), flags)
+    if key not in _LIBRARIES:
+        with tempfile.TemporaryDirectory() as tmp:
+            _LIBRARIES[key] = (_generate(funs, flags, native, tmp), funs)     # (funs: keeps the ids alive)
+    return _LIBRARIES[key][0]
+
+
 def compile_functions(funs, enable: bool | None = None, native: bool = False,
-                      optimisation: str = "-O2") -> tuple[list, bool]:
+                      optimisation: str = "-O2", wait: bool = True) -> tuple[list, bool]:
     """:func:`compile_function` for several functions in one library (shared dependencies compiled once).
 
     ``native``: compile for this machine's CPU (``-march=native``; measured 25 % faster on the simulator's
@@ -70,8 +99,10 @@ def compile_functions(funs, enable: bool | None = None, native: bool = False,
     there.  ``optimisation``: gcc's level (``-O1`` for very large functions, whose ``-O2`` compile takes
     minutes).  The library is named after the first function and the hash of the generated source, CasADi's
     version and the flags.  Processes asking for the same library at once compile it once: the first holds a
-    lock file beside it, the others wait and load its result.  The compile time, flags and CasADi version are
-    kept beside the library (``<library>.so.json``)."""
+    lock file beside it, the others wait and load its result -- or, with ``wait=False``, get
+    :class:`CompilePending` at once (they may evaluate ``funs`` meanwhile: CasADi's interpreter gives the same
+    bits, measured on the trajectory optimisation's node derivatives).  The compile time, flags and CasADi
+    version are kept beside the library (``<library>.so.json``)."""
     funs = list(funs)
     if optimisation not in ("-O0", "-O1", "-O2", "-O3", "-Os"):
         raise ValueError(f"optimisation must be one of -O0, -O1, -O2, -O3, -Os; got {optimisation!r}")
@@ -86,28 +117,81 @@ def compile_functions(funs, enable: bool | None = None, native: bool = False,
             raise CodegenError(f"no C compiler found to compile {label}")
         return funs, False
     try:
-        with tempfile.TemporaryDirectory() as tmp:
-            name = names[0]
-            cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-            for f in funs:
-                cg.add(f)
-            cg.generate(tmp + os.sep)
-            src = Path(tmp, f"{name}.c").read_text()
-            salt = ca.__version__ + " ".join(flags) + (_cpu_identity() if native else "")
-            digest = hashlib.sha256((src + salt).encode()).hexdigest()[:20]
-            cache = cache_dir()
-            cache.mkdir(parents=True, exist_ok=True)
-            so = cache / f"{name}_{digest}.so"
-            if not so.exists():
-                with file_lock(cache / f".{so.name}.lock"):
+        so = _library_path(funs, flags, native)
+        if not so.exists():
+            so.parent.mkdir(parents=True, exist_ok=True)
+            lock = so.with_name(f".{so.name}.lock")
+            if wait:
+                with file_lock(lock):
                     if not so.exists():          # another process may have compiled it while this one waited
-                        _compile(compiler, flags, Path(tmp, f"{name}.c"), so)
+                        _compile_into(compiler, flags, funs, native, so)
+            else:
+                fh = try_file_lock(lock)
+                if fh is None:
+                    raise CompilePending(f"{label}: being compiled by another process")
+                try:
+                    if not so.exists():
+                        _compile_into(compiler, flags, funs, native, so)
+                finally:
+                    fh.close()
         return [ca.external(n, str(so)) for n in names], True
     except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
+        if isinstance(exc, CompilePending):
+            raise
         if enable:
             raise CodegenError(f"compiling {label} failed: {exc}") from exc
         warnings.warn(f"posturemap: compiling {label} failed ({exc}); using CasADi's interpreter (slower)")
         return funs, False
+
+
+def _compile_into(compiler: str, flags, funs, native: bool, so: Path) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        generated = _generate(funs, flags, native, tmp)
+        if generated != so:
+            raise RuntimeError(f"the generated source of {funs[0].name()} changed between two generations")
+        _compile(compiler, flags, Path(tmp, f"{funs[0].name()}.c"), so)
+
+
+class BackgroundCompile:
+    """Libraries compiled in threads of this process (one per list of ``groups``, as :func:`compile_concurrently`),
+    each lock taken before this returns: a process asking meanwhile with ``wait=False`` gets
+    :class:`CompilePending` and evaluates with the interpreter until :meth:`join` (or the library) is done.
+    A library already compiled, or being compiled elsewhere, is left alone."""
+
+    def __init__(self, groups, optimisation: str = "-O2"):
+        self.compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
+        self.t0, self.threads, self.errors = time.perf_counter(), [], []
+        if self.compiler is None or os.environ.get("POSTUREMAP_NO_COMPILE"):
+            return
+        flags = (optimisation,)
+        for group in groups:
+            funs = list(group)
+            so = _library_path(funs, flags, False)
+            if so.exists():
+                continue
+            so.parent.mkdir(parents=True, exist_ok=True)
+            fh = try_file_lock(so.with_name(f".{so.name}.lock"))
+            if fh is None:
+                continue
+            t = threading.Thread(target=self._run, args=(funs, flags, so, fh), daemon=True,
+                                 name=f"compile {funs[0].name()}")
+            t.start()
+            self.threads.append(t)
+
+    def _run(self, funs, flags, so, fh) -> None:
+        try:
+            if not so.exists():
+                _compile_into(self.compiler, flags, funs, False, so)
+        except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
+            self.errors.append(f"{funs[0].name()}: {exc}")
+        finally:
+            fh.close()
+
+    def join(self) -> dict:
+        """Wait for the compiles; what they took (wall s since the start) and any failure."""
+        for t in self.threads:
+            t.join()
+        return {"n_compiled": len(self.threads), "wall_s": time.perf_counter() - self.t0, "errors": list(self.errors)}
 
 
 def _compile(compiler: str, flags, source: Path, so: Path) -> None:
@@ -125,13 +209,21 @@ def _compile(compiler: str, flags, source: Path, so: Path) -> None:
     os.replace(tmp_side, side)
 
 
-def compile_concurrently(groups, enable: bool | None = None, optimisation: str = "-O2") -> list[tuple[list, bool]]:
+def compile_concurrently(groups, enable: bool | None = None, optimisation: str = "-O2",
+                         wait: bool = True) -> list[tuple[list, bool | None]]:
     """:func:`compile_functions` for several libraries at once (one thread each: the compilers run in parallel,
-    one core each).  ``groups``: lists of functions, one library per list."""
+    one core each).  ``groups``: lists of functions, one library per list.  ``wait=False``: a library another
+    process or thread is compiling comes back as ``(its functions as given, None)`` instead of being waited for."""
     groups = [list(g) for g in groups]
+
+    def one(g):
+        try:
+            return compile_functions(g, enable, False, optimisation, wait)
+        except CompilePending:
+            return g, None
     with concurrent.futures.ThreadPoolExecutor(max(1, len(groups))) as pool:
-        futures = [pool.submit(compile_functions, g, enable, False, optimisation) for g in groups]
-        return [f.result() for f in futures]
+        return list(pool.map(one, groups))
 
 
-__all__ = ["CodegenError", "cache_dir", "compile_concurrently", "compile_function", "compile_functions"]
+__all__ = ["BackgroundCompile", "CodegenError", "CompilePending", "cache_dir", "compile_concurrently", "compile_function",
+           "compile_functions"]

@@ -62,6 +62,18 @@ def file_lock(path: str | Path):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
+def try_file_lock(path: str | Path):
+    """An exclusive ``flock`` on the file ``path`` (created) if no other holder has it now: the open file (close it
+    to release) or None.  For work another process may already be doing (:mod:`.codegen`'s background compile)."""
+    fh = open(path, "a")
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.close()
+        return None
+    return fh
+
+
 @contextlib.contextmanager
 def folder_lock(folder: str | Path, timeout: float | None = None):
     """Hold ``<folder>/.lock`` (the folder is created) for the ``with`` block; see the module docstring."""

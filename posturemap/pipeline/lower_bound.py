@@ -45,8 +45,7 @@ import numpy as np
 from .. import trajopt as to
 from ..control.dynamic_map import DynamicActivationFollower, fit_dynamic_activation_map
 from ..infra.memo import ProcessCache
-from ..infra.artifacts import (atomic_write_json, input_hash, read_json, read_verified_json,
-                               require_model, to_json, write_verified_json)
+from ..infra.artifacts import atomic_write_json, input_hash, read_json, read_verified_json, require_model, to_json, write_verified_json
 from ..infra.stage_cache import reusable, write_summary
 from ..model.standing import human_model
 from ..muscles.activation_map import seed002_muscles
@@ -56,10 +55,10 @@ from ..simulation.protocol import MIRROR_IMAGES, TARGETS, ProtocolContext, spec_
 from ..simulation.simulator import SimulationResult
 from ..simulation.upper_limb import UpperLimbGains
 from .folders import locked, subject_source
-from .ramp_solves import _solve_cached, derivatives_used, pick_best, ramp_costs, solver_options
+from .ramp_solves import _solve_cached, derivatives_used, pick_best, ramp_costs, solver_options, start_derivative_compile
 
 SCHEMA = "posturemap.lower_bound"
-SCHEMA_VERSION = 3          # 2: ramps out keep the best of two guesses, ramps back start reversed; 3: candidates
+SCHEMA_VERSION = 4          # 2: best of two guesses out, back reversed; 3: candidates; 4: the second only if needed
 ENDPOINTS = ("least-effort", "posture-optimisation")
 MIRRORS = MIRROR_IMAGES     # target -> its mirror image
 
@@ -86,8 +85,8 @@ class LowerBoundSettings:
     activation_weight: float = 0.0
     acceleration_weight: float = 1e-3
     force_rate_weight: float = 1e-3
-    check_max_iter: int = 300   # IPOPT iterations of a ramp out's quasi-static candidate (the check on the
-                                # simulation guess's optimum); measured 26 where it wins (forward)
+    check_max_iter: int = 300   # IPOPT iterations of a ramp out's quasi-static candidate, the first (measured:
+                                # 18 forward, 207 left; diagonal: not converged in 300, the simulation guess runs)
 
     def __post_init__(self):
         if not (isinstance(self.check_max_iter, int) and self.check_max_iter >= 1):
@@ -205,7 +204,7 @@ def _ramp_start(sh: "_Shifts", name: str) -> float:
     return tm.stabilise if name == "up" else tm.stabilise + tm.ramp + tm.dwell
 
 
-UP_GUESSES = ("simulation", "quasi-static")
+UP_GUESSES = ("quasi-static", "simulation")      # in this order: the second only when the first did not converge
 
 
 def solve_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, name: str, guess: str | None = None) -> dict:
@@ -503,21 +502,22 @@ def _mesh_notes(per_target: dict, efforts: dict, settings: LowerBoundSettings) -
 def _solve_ramps(subject_dir, settings, targets, scheduler, workers) -> tuple[dict, dict]:
     """First-mesh solves, then the mesh studies, of both ramps of every target (parallel, no barrier between them).
 
-    Each ramp out runs as two candidate tasks, from the simulation and from the quasi-static guess (measured:
-    forward, the simulation guess converged to an objective 78x the quasi-static one's), the better kept
-    (:func:`~posturemap.pipeline.ramp_solves.pick_best`).  Each task is submitted as soon as what it needs is
+    A ramp out starts from the quasi-static guess; only if that does not converge (in ``check_max_iter``) from the
+    posture follower's run, the better kept (:func:`~posturemap.pipeline.ramp_solves.pick_best`; measured: forward,
+    the run's guess converged to 78x the quasi-static optimum, left to the same one).  Each task is submitted as soon as what it needs is
     done: a ramp back once its way out is chosen (it starts from the reversed way out), a mesh study once its
     ramp's first mesh is solved -- the workers never wait for the slowest ramp of a phase."""
     if not targets:
         return {}, {}
     out = Path(subject_dir) / "trajopt" / settings.endpoints
     first, mesh = {}, {}
+    compiling = start_derivative_compile(_Shifts.get(subject_dir, settings).template, out, targets, settings.intervals)
+    # (joined below, within the executor: its workers may still be solving on the interpreter)
     with make_executor(scheduler, workers, label="trajectory optimisation") as ex:
         pending = {}                                   # future -> (kind, target, ramp)
         cands = {t: [] for t in targets}
         for t in targets:
-            for g in UP_GUESSES:
-                pending[ex.submit(solve_ramp, str(subject_dir), settings, t, "up", g)] = ("candidate", t, "up")
+            pending[ex.submit(solve_ramp, str(subject_dir), settings, t, "up", UP_GUESSES[0])] = ("candidate", t, "up")
 
         def first_mesh_done(t, n):
             if settings.mesh_check and first[(t, n)]["summary"]["converged"]:
@@ -529,10 +529,11 @@ def _solve_ramps(subject_dir, settings, targets, scheduler, workers) -> tuple[di
                 kind, t, n = pending.pop(f)
                 rec = f.result()
                 if kind == "candidate":
-                    cands[t].append(rec)
-                    if len(cands[t]) == len(UP_GUESSES):
-                        order = {g: i for i, g in enumerate(UP_GUESSES)}      # the record order does not depend
-                        cands[t].sort(key=lambda r: order[_candidate_guess(r)])  # on which finished first
+                    cands[t].append(rec)                     # (in UP_GUESSES order: one after the other)
+                    if not rec["summary"]["converged"] and len(cands[t]) < len(UP_GUESSES):
+                        g = UP_GUESSES[len(cands[t])]
+                        pending[ex.submit(solve_ramp, str(subject_dir), settings, t, "up", g)] = ("candidate", t, "up")
+                    else:
                         first[(t, "up")] = pick_best(cands[t], out / f"{t}_up_N{settings.intervals}.json")
                         pending[ex.submit(solve_ramp, str(subject_dir), settings, t, "back")] = ("first", t, "back")
                         first_mesh_done(t, "up")
@@ -541,13 +542,9 @@ def _solve_ramps(subject_dir, settings, targets, scheduler, workers) -> tuple[di
                     first_mesh_done(t, n)
                 else:
                     mesh[(t, n)] = rec
+        _ = compiling and compiling.join()
     ramps = [(t, n) for t in targets for n in ("up", "back")]
     return {r: first[r] for r in ramps}, {r: mesh[r] for r in ramps if r in mesh}
-
-
-def _candidate_guess(rec: dict) -> str:
-    """The guess of a candidate record of :func:`solve_ramp` (its file is ``<target>_up_N<n>.<guess>.json``)."""
-    return Path(rec["file"]).suffixes[-2].lstrip(".")
 
 
 def _problem_of(sh: _Shifts, sol: to.PostureShiftSolution) -> to.PostureShiftProblem:

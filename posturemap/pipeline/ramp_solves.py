@@ -12,6 +12,7 @@ import os
 from pathlib import Path
 
 from .. import trajopt as to
+from ..infra.codegen import BackgroundCompile
 from ..infra.artifacts import to_json
 
 
@@ -79,11 +80,25 @@ def _solve_cached(problem, path: Path, guesses, log: list, keep: str = "first", 
     return best
 
 
+def start_derivative_compile(problem, out: Path, targets, intervals: int):
+    """The node derivatives' libraries compiled in threads of this process while the workers solve
+    (:class:`~posturemap.infra.codegen.BackgroundCompile`): until they are there the workers evaluate with
+    CasADi's interpreter (the same bits) instead of waiting -- measured, the Hessian's compile alone takes a
+    minute of one core.  None when every ramp's first-mesh file is there (a rerun reuses them)."""
+    files = [out / f"{t}_{r}_N{intervals}.json" for t in targets for r in ("up", "back")]
+    if all(f.exists() for f in files):
+        return None
+    funs = to.node_physics(problem).derivative_functions(problem.weights)
+    return BackgroundCompile([[f] for f in funs], optimisation="-O1")
+
+
 def derivatives_used(problem) -> str:
-    """How this process evaluates the per-node derivatives of ``problem``'s NLPs: "compiled" (the C libraries of
-    :meth:`~posturemap.trajopt.physics._NodePhysics.derivatives`) or "interpreted" (no compiler, or turned off)."""
-    jacobian, _ = to.node_physics(problem).derivatives(problem.weights)
-    return "compiled" if jacobian.is_a("External") else "interpreted"
+    """How this process evaluates the per-node derivatives of ``problem``'s NLPs now (a task asks when it ends):
+    "compiled" (the C libraries of :meth:`~posturemap.trajopt.physics._NodePhysics.derivatives`), "interpreted"
+    (no compiler, turned off, or still being compiled) or "partly compiled"."""
+    jacobian, hessian = to.node_physics(problem).derivatives(problem.weights)
+    kinds = {f.is_a("External") for f in (jacobian, hessian) if f is not None}
+    return "compiled" if kinds == {True} else "interpreted" if kinds == {False} else "partly compiled"
 
 
 def ramp_costs(first: dict, mesh: dict, workers) -> dict:
@@ -119,4 +134,4 @@ def pick_best(candidates: list[dict], path: Path) -> dict:
             "derivatives": "/".join(sorted({c.get("derivatives", "unknown") for c in candidates}))}
 
 
-__all__ = ["derivatives_used", "pick_best", "ramp_costs", "solver_options"]
+__all__ = ["derivatives_used", "pick_best", "ramp_costs", "solver_options", "start_derivative_compile"]

@@ -174,11 +174,22 @@ class _NodePhysics:
         key = (dataclasses.astuple(weights), bool(hessian), compile)
         if key not in self._derivatives:
             funs = [self.node_jacobian()] + ([self.node_hessian(weights)] if hessian else [])
+            pending = False
             if compile is not False:
-                funs = [f[0] for f, _ in compile_concurrently([[f] for f in funs], enable=compile,
-                                                              optimisation="-O1")]
+                # a library another process is compiling (the lower-bound stage's BackgroundCompile) is not waited
+                # for: the interpreter gives the same bits (tested), and this call is not cached, so a later
+                # NLP loads the library once it is there
+                done = compile_concurrently([[f] for f in funs], enable=compile, optimisation="-O1", wait=False)
+                pending = any(ok is None for _, ok in done)
+                funs = [f[0] for f, _ in done]
+            if pending:
+                return funs[0], funs[1] if hessian else None
             self._derivatives[key] = (funs[0], funs[1] if hessian else None)
         return self._derivatives[key]
+
+    def derivative_functions(self, weights: TrajOptWeights, hessian: bool = True) -> list:
+        """The per-node functions :meth:`derivatives` compiles (for :class:`~posturemap.infra.codegen.BackgroundCompile`)."""
+        return [self.node_jacobian()] + ([self.node_hessian(weights)] if hessian else [])
 
     def tangent_basis(self, z, kind: str) -> np.ndarray:
         """Orthonormal rows spanning the null space of the placement (``"z"``) or velocity (``"v"``) constraints."""

@@ -276,8 +276,12 @@ def _triplet(rows, cols, vals, n_rows, n_cols) -> ca.DM:
 
 
 def _nlp_for(problem: PostureShiftProblem, hessian, ipopt_options, expand=False, compile=None) -> _ShiftNLP:
+    # which derivatives the NLP gets (compiled, or interpreted while their library is being compiled) is part of
+    # its identity: an NLP built on the interpreter is not reused once the library is there
+    kinds = tuple(f is not None and f.is_a("External")
+                  for f in node_physics(problem).derivatives(problem.weights, hessian == "exact", compile))
     key = (_physics_key(problem), int(problem.n_intervals), problem.mesh, float(problem.horizon), problem.com_tracking,
            problem.rest_at_ends, problem.activation_scheme, dataclasses.astuple(problem.weights), hessian,
-           json.dumps(ipopt_options, sort_keys=True), expand, compile)
+           json.dumps(ipopt_options, sort_keys=True), expand, compile, kinds)
     return _NLP_CACHE.get(key, lambda: _ShiftNLP(problem, hessian, ipopt_options, expand, compile),
                           guards=(problem.model,))

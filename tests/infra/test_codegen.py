@@ -103,3 +103,36 @@ def test_concurrent_compiles_of_one_library_compile_it_once_and_record_its_time(
     np.testing.assert_allclose(np.array(b[0](x, y)[0]), np.array(_fun(k=2.0)(x, y)[0]), rtol=1e-14)
     with pytest.raises(ValueError, match="optimisation"):
         compile_functions([_fun()], optimisation="-O9")
+
+
+def test_a_background_compile_makes_others_evaluate_meanwhile(cache, monkeypatch):
+    """BackgroundCompile holds the library's lock from the start: compile_functions(wait=False) says
+    CompilePending (compile_concurrently hands the functions back uncompiled) until it is done; then every
+    caller loads the library.  A library already there is not compiled again."""
+    import shutil
+    import threading
+    from posturemap.infra import codegen
+    if shutil.which("gcc") is None and shutil.which("cc") is None:
+        pytest.skip("no C compiler")
+    gate, real = threading.Event(), codegen._compile
+
+    def slow(*args):               # holds the compile until the test has asked while it runs
+        gate.wait(30)
+        real(*args)
+    monkeypatch.setattr(codegen, "_compile", slow)
+    fun = _fun("posturemap_bg_fn")
+    job = codegen.BackgroundCompile([[fun]], optimisation="-O1")
+    assert len(job.threads) == 1
+    with pytest.raises(codegen.CompilePending):
+        codegen.compile_functions([fun], optimisation="-O1", wait=False)
+    (same, ok), = codegen.compile_concurrently([[fun]], optimisation="-O1", wait=False)
+    assert ok is None and same[0] is fun
+    gate.set()
+    record = job.join()
+    assert record["n_compiled"] == 1 and record["errors"] == [] and record["wall_s"] > 0
+    (lib, ok), = codegen.compile_concurrently([[fun]], optimisation="-O1", wait=False)
+    assert ok is True and lib[0].is_a("External")
+    x, y = np.array([0.1, -0.4, 2.0]), np.array([1.5, -0.5])
+    for a, b in zip(lib[0](x, y), fun(x, y)):
+        assert np.array_equal(np.array(a), np.array(b))         # the interpreter's bits
+    assert codegen.BackgroundCompile([[fun]], optimisation="-O1").threads == []

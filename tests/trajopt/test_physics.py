@@ -51,3 +51,29 @@ def test_compiled_node_derivatives_equal_the_interpreted_ones(tiny, tiny_solutio
     fast = to.solve_posture_shift(tiny, compile=True)
     assert fast.iterations == tiny_solution.iterations
     assert abs(fast.objective - tiny_solution.objective) <= 1e-9 * max(1.0, abs(tiny_solution.objective))
+
+
+def test_derivatives_being_compiled_elsewhere_are_interpreted_and_not_kept(tiny, monkeypatch):
+    """While another process compiles the node derivatives (compile_concurrently gives them back with None),
+    derivatives() hands out the interpreted functions without keeping them: the next call asks again and
+    keeps what it gets once the libraries are there."""
+    from posturemap.trajopt import physics
+    ph = physics._NodePhysics(tiny)
+    calls = []
+
+    def fake(groups, enable=None, optimisation="-O2", wait=True):
+        calls.append(wait)
+        state = None if len(calls) < 3 else True
+        return [(list(g), state) for g in groups]
+    monkeypatch.setattr(physics, "compile_concurrently", fake)
+    monkeypatch.setattr(physics, "AUTO_COMPILE", True)
+    w = tiny.weights
+    first = ph.derivatives(w, compile=None)
+    assert [f.name() for f in first] == ["node_jacobian", "node_hessian"] and calls == [False]
+    assert not first[0].is_a("External") and not first[1].is_a("External")
+    ph.derivatives(w, compile=None)
+    assert len(calls) == 2                                  # pending: asked again
+    ph.derivatives(w, compile=None)
+    ph.derivatives(w, compile=None)
+    assert len(calls) == 3                                  # there: kept
+    assert [f.name() for f in ph.derivative_functions(w)] == ["node_jacobian", "node_hessian"]
