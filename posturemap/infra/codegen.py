@@ -156,15 +156,18 @@ class BackgroundCompile:
     """Libraries compiled in threads of this process (one per list of ``groups``, as :func:`compile_concurrently`),
     each lock taken before this returns: a process asking meanwhile with ``wait=False`` gets
     :class:`CompilePending` and evaluates with the interpreter until :meth:`join` (or the library) is done.
-    A library already compiled, or being compiled elsewhere, is left alone."""
+    A library already compiled, or being compiled elsewhere, is left alone.  The C is generated here, in the
+    calling thread; the threads only run the compiler (a process forked meanwhile -- an executor's worker --
+    inherits no CasADi state held by another thread)."""
 
     def __init__(self, groups, optimisation: str = "-O2"):
         self.compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
         self.t0, self.threads, self.errors = time.perf_counter(), [], []
+        self._tmp = tempfile.TemporaryDirectory()
         if self.compiler is None or os.environ.get("POSTUREMAP_NO_COMPILE"):
             return
         flags = (optimisation,)
-        for group in groups:
+        for k, group in enumerate(groups):
             funs = list(group)
             so = _library_path(funs, flags, False)
             if so.exists():
@@ -173,17 +176,23 @@ class BackgroundCompile:
             fh = try_file_lock(so.with_name(f".{so.name}.lock"))
             if fh is None:
                 continue
-            t = threading.Thread(target=self._run, args=(funs, flags, so, fh), daemon=True,
+            folder = Path(self._tmp.name, str(k))
+            folder.mkdir()
+            if _generate(funs, flags, False, str(folder)) != so:
+                fh.close()
+                self.errors.append(f"{funs[0].name()}: the generated source changed between two generations")
+                continue
+            t = threading.Thread(target=self._run, args=(folder / f"{funs[0].name()}.c", flags, so, fh), daemon=True,
                                  name=f"compile {funs[0].name()}")
             t.start()
             self.threads.append(t)
 
-    def _run(self, funs, flags, so, fh) -> None:
+    def _run(self, source: Path, flags, so: Path, fh) -> None:
         try:
             if not so.exists():
-                _compile_into(self.compiler, flags, funs, False, so)
-        except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
-            self.errors.append(f"{funs[0].name()}: {exc}")
+                _compile(self.compiler, flags, source, so)
+        except (OSError, subprocess.SubprocessError) as exc:
+            self.errors.append(f"{source.stem}: {exc}")
         finally:
             fh.close()
 
@@ -191,6 +200,7 @@ class BackgroundCompile:
         """Wait for the compiles; what they took (wall s since the start) and any failure."""
         for t in self.threads:
             t.join()
+        self._tmp.cleanup()
         return {"n_compiled": len(self.threads), "wall_s": time.perf_counter() - self.t0, "errors": list(self.errors)}
 
 

@@ -71,8 +71,9 @@ def runs_tasks_here(executor) -> bool:
 
 
 def _mp_context():
-    # fork: workers inherit the imported modules (fast start, works from any __main__); the parent
-    # holds no threads at this point.  Elsewhere (macOS, Windows) spawn is the safe default.
+    # fork: workers inherit the imported modules (fast start, works from any __main__); the parent's
+    # only threads at this point wait on a compiler subprocess (codegen.BackgroundCompile: they hold no
+    # CasADi or Python state the workers use).  Elsewhere (macOS, Windows) spawn is the safe default.
     methods = multiprocessing.get_all_start_methods()
     return multiprocessing.get_context("fork" if "fork" in methods else "spawn")
 

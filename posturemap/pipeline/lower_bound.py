@@ -55,7 +55,8 @@ from ..simulation.protocol import MIRROR_IMAGES, TARGETS, ProtocolContext, spec_
 from ..simulation.simulator import SimulationResult
 from ..simulation.upper_limb import UpperLimbGains
 from .folders import locked, subject_source
-from .ramp_solves import _solve_cached, derivatives_used, pick_best, ramp_costs, solver_options, start_derivative_compile
+from .ramp_solves import (_solve_cached, derivatives_used, finish_derivative_compile, pick_best, ramp_costs,
+                          solver_options, start_derivative_compile)
 
 SCHEMA = "posturemap.lower_bound"
 SCHEMA_VERSION = 4          # 2: best of two guesses out, back reversed; 3: candidates; 4: the second only if needed
@@ -542,7 +543,7 @@ def _solve_ramps(subject_dir, settings, targets, scheduler, workers) -> tuple[di
                     first_mesh_done(t, n)
                 else:
                     mesh[(t, n)] = rec
-        _ = compiling and compiling.join()
+        finish_derivative_compile(compiling)
     ramps = [(t, n) for t in targets for n in ("up", "back")]
     return {r: first[r] for r in ramps}, {r: mesh[r] for r in ramps if r in mesh}
 

@@ -8,6 +8,7 @@ compute ledger through ``lower_bound.json``'s ``ramp_solves`` / ``reused_compute
 from __future__ import annotations
 
 import json
+import logging
 import os
 from pathlib import Path
 
@@ -92,6 +93,16 @@ def start_derivative_compile(problem, out: Path, targets, intervals: int):
     return BackgroundCompile([[f] for f in funs], optimisation="-O1")
 
 
+def finish_derivative_compile(job) -> None:
+    """Wait for :func:`start_derivative_compile`'s job (None: nothing to wait for); a failed compile is logged (the
+    workers then compile or interpret themselves, :func:`~posturemap.infra.codegen.compile_functions`)."""
+    if job is None:
+        return
+    record = job.join()
+    for error in record["errors"]:
+        logging.getLogger("posturemap").warning("compiling the node derivatives failed: %s", error)
+
+
 def derivatives_used(problem) -> str:
     """How this process evaluates the per-node derivatives of ``problem``'s NLPs now (a task asks when it ends):
     "compiled" (the C libraries of :meth:`~posturemap.trajopt.physics._NodePhysics.derivatives`), "interpreted"
@@ -134,4 +145,5 @@ def pick_best(candidates: list[dict], path: Path) -> dict:
             "derivatives": "/".join(sorted({c.get("derivatives", "unknown") for c in candidates}))}
 
 
-__all__ = ["derivatives_used", "pick_best", "ramp_costs", "solver_options", "start_derivative_compile"]
+__all__ = ["derivatives_used", "finish_derivative_compile", "pick_best", "ramp_costs", "solver_options",
+           "start_derivative_compile"]
