@@ -66,28 +66,36 @@ class CompilePending(RuntimeError):
     """The library is being compiled by another process or thread (``compile_functions(..., wait=False)``)."""
 
 
-_LIBRARIES: dict = {}        # (ids of the functions, flags) -> library path: the source is generated once
+_LIBRARIES: dict = {}        # (ids of the functions, flags) -> (library path, functions, C source or None)
 
 
-def _generate(funs, flags, native: bool, tmp: str) -> Path:
-    """Write the C of ``funs`` (one file, named after the first) into ``tmp``; the library path its hash names."""
+def _generate(funs, flags, native: bool) -> tuple[str, Path]:
+    """The C of ``funs`` (one file, named after the first) and the library path its hash names."""
     name = funs[0].name()
-    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-    for f in funs:
-        cg.add(f)
-    cg.generate(tmp + os.sep)
-    src = Path(tmp, f"{name}.c").read_text()
+    with tempfile.TemporaryDirectory() as tmp:
+        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        for f in funs:
+            cg.add(f)
+        cg.generate(tmp + os.sep)
+        src = Path(tmp, f"{name}.c").read_text()
     salt = ca.__version__ + " ".join(flags) + (_cpu_identity() if native else "")
     digest = hashlib.sha256((src + salt).encode()).hexdigest()[:20]
-    return cache_dir() / f"{name}_{digest}.so"
+    return src, cache_dir() / f"{name}_{digest}.so"
 
 
 def _library_path(funs, flags, native: bool) -> Path:
+    """The library of ``funs``: its source generated once per process (kept until it is compiled)."""
     key = (tuple(id(f) for f in funs), flags)
     if key not in _LIBRARIES:
-        with tempfile.TemporaryDirectory() as tmp:
-            _LIBRARIES[key] = (_generate(funs, flags, native, tmp), funs)     # (funs: keeps the ids alive)
+        src, so = _generate(funs, flags, native)
+        _LIBRARIES[key] = (so, funs, None if so.exists() else src)      # (funs: keeps the ids alive)
     return _LIBRARIES[key][0]
+
+
+def _source(funs, flags, native: bool) -> str:
+    """The C of ``funs`` (:func:`_library_path` keeps it; generated again if it was not kept)."""
+    so, kept, src = _LIBRARIES[(tuple(id(f) for f in funs), flags)]
+    return src if src is not None else _generate(funs, flags, native)[0]
 
 
 def compile_functions(funs, enable: bool | None = None, native: bool = False,
@@ -146,10 +154,11 @@ def compile_functions(funs, enable: bool | None = None, native: bool = False,
 
 def _compile_into(compiler: str, flags, funs, native: bool, so: Path) -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        generated = _generate(funs, flags, native, tmp)
-        if generated != so:
-            raise RuntimeError(f"the generated source of {funs[0].name()} changed between two generations")
-        _compile(compiler, flags, Path(tmp, f"{funs[0].name()}.c"), so)
+        source = Path(tmp, f"{funs[0].name()}.c")
+        source.write_text(_source(funs, flags, native))
+        _compile(compiler, flags, source, so)
+    key = (tuple(id(f) for f in funs), flags)
+    _LIBRARIES[key] = _LIBRARIES[key][:2] + (None,)                       # compiled: the source is not needed
 
 
 class BackgroundCompile:
@@ -176,13 +185,10 @@ class BackgroundCompile:
             fh = try_file_lock(so.with_name(f".{so.name}.lock"))
             if fh is None:
                 continue
-            folder = Path(self._tmp.name, str(k))
-            folder.mkdir()
-            if _generate(funs, flags, False, str(folder)) != so:
-                fh.close()
-                self.errors.append(f"{funs[0].name()}: the generated source changed between two generations")
-                continue
-            t = threading.Thread(target=self._run, args=(folder / f"{funs[0].name()}.c", flags, so, fh), daemon=True,
+            source = Path(self._tmp.name, str(k), f"{funs[0].name()}.c")
+            source.parent.mkdir()
+            source.write_text(_source(funs, flags, False))
+            t = threading.Thread(target=self._run, args=(source, flags, so, fh), daemon=True,
                                  name=f"compile {funs[0].name()}")
             t.start()
             self.threads.append(t)
