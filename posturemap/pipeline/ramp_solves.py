@@ -89,7 +89,7 @@ def start_derivative_compile(problem, out: Path, targets, intervals: int):
     files = [out / f"{t}_{r}_N{intervals}.json" for t in targets for r in ("up", "back")]
     if all(f.exists() for f in files):
         return None
-    funs = to.node_physics(problem).derivative_functions(problem.weights)
+    funs = to.node_physics(problem).compiled_function_list(problem.weights)
     return BackgroundCompile([[f] for f in funs], optimisation="-O1")
 
 
@@ -105,10 +105,9 @@ def finish_derivative_compile(job) -> None:
 
 def derivatives_used(problem) -> str:
     """How this process evaluates the per-node derivatives of ``problem``'s NLPs now (a task asks when it ends):
-    "compiled" (the C libraries of :meth:`~posturemap.trajopt.physics._NodePhysics.derivatives`), "interpreted"
+    "compiled" (the C libraries of :meth:`~posturemap.trajopt.physics._NodePhysics.compiled`), "interpreted"
     (no compiler, turned off, or still being compiled) or "partly compiled"."""
-    jacobian, hessian = to.node_physics(problem).derivatives(problem.weights)
-    kinds = {f.is_a("External") for f in (jacobian, hessian) if f is not None}
+    kinds = set(to.node_physics(problem).compiled(problem.weights).kinds()) - {None}
     return "compiled" if kinds == {True} else "interpreted" if kinds == {False} else "partly compiled"
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import weakref
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -63,6 +64,17 @@ def posture_bounds(model: StandingModel) -> tuple[np.ndarray, np.ndarray]:
     lo = np.concatenate([[-2.0, -2.0, -0.5, -np.pi / 3, -np.pi / 3, -np.pi], model.joint_lower])
     hi = np.concatenate([[2.0, 2.0, 3.0, np.pi / 3, np.pi / 3, np.pi], model.joint_upper])
     return lo, hi
+
+
+class NodeFunctions(NamedTuple):
+    """What an NLP of a physics evaluates at every iterate, per node: compiled libraries or CasADi functions."""
+    constraints: ca.Function          # (x, u, w) -> (xdot, g_path, com)
+    jacobian: ca.Function             # y -> (dxdot/dy, dg_path/dy, dcom_xy/dy)
+    hessian: ca.Function | None       # the Lagrangian's upper triangle; None with a quasi-Newton Hessian
+
+    def kinds(self) -> tuple:
+        """Per function (None for a missing Hessian): True when it is a compiled library."""
+        return tuple(None if f is None else f.is_a("External") for f in self)
 
 
 class _NodePhysics:
@@ -120,6 +132,15 @@ class _NodePhysics:
         self.node = ca.Function("node", [x, u, w], [xdot, g_path, kin.com_expr, effort, ca.sumsqr(e), ca.sumsqr(act),
                                                     ca.sumsqr(acc)],
                                 ["x", "u", "w"], ["xdot", "g", "com", "effort", "e2", "a2", "acc2"])
+        # the objective's integrands alone: the NLP's objective and its gradient are evaluated from this one, which
+        # holds none of the dynamics (through ``node`` every objective evaluation ran the whole RNEA and muscle graph
+        # on CasADi's interpreter: measured, a third of a ramp's function-evaluation time); same expressions
+        self.node_objective = ca.Function("node_objective", [x, u, w], [effort, ca.sumsqr(e), ca.sumsqr(act),
+                                                                        ca.sumsqr(acc)],
+                                          ["x", "u", "w"], ["effort", "e2", "a2", "acc2"])
+        # the constraints' values alone (for IPOPT's g and the g beside its Jacobian), compiled with the derivatives
+        self.node_constraints = ca.Function("node_constraints", [x, u, w], [xdot, g_path, kin.com_expr],
+                                            ["x", "u", "w"], ["xdot", "g", "com"])
         self.n_path = int(g_path.numel())
         self._hessians = {}
         self._jacobian = None
@@ -162,18 +183,21 @@ class _NodePhysics:
             self._hessians[key] = ca.Function("node_hessian", [y, sigma, m, mu, mu_com], [H])
         return self._hessians[key]
 
-    def derivatives(self, weights: TrajOptWeights, hessian: bool = True, compile: bool | None = None) -> tuple:
-        """(node Jacobian, node Hessian or None) for the NLP: compiled to C at ``-O1`` when a compiler is there
-        (``compile`` None; True demands it, False never), both libraries at once (one core each), cached by the
-        hash of their source (:mod:`posturemap.infra.codegen`).  Measured on the forward ramp out (40
-        intervals, 18 IPOPT iterations): function evaluations 2.11 -> 0.86 s, the solve 4.6 -> 2.8 s, same
-        iterates; ``-O1`` because the Hessian's 383k instructions take minutes at ``-O2`` (about 1 min at
-        ``-O1``, once per machine), while ``-O0`` gains nothing over CasADi's interpreter."""
+    def compiled(self, weights: TrajOptWeights, hessian: bool = True, compile: bool | None = None) -> "NodeFunctions":
+        """The per-node functions an NLP evaluates at every iterate -- the constraints, their Jacobian and (``hessian``)
+        the Lagrangian's Hessian -- compiled to C at ``-O1`` when a compiler is there (``compile`` None; True demands
+        it, False never), all libraries at once (one core each), cached by the hash of their source
+        (:mod:`posturemap.infra.codegen`).  Measured on the forward ramp out (40 intervals, 18 IPOPT iterations):
+        the derivatives' evaluations 2.11 -> 0.86 s, the solve 4.6 -> 2.8 s, same iterates.  The constraints too, on
+        the left ramp back (110 iterations): IPOPT's constraint and Jacobian evaluations 1.96 -> 0.43 s, with the
+        objective from :attr:`node_objective` (3.0 -> 0.03 s) the solve 18.4 -> 10.7 s, the same iterates and
+        objective to the last bit (the constraints' library compiles in about 2 s).  ``-O1`` because the Hessian's 383k instructions take minutes at
+        ``-O2`` (about 1 min at ``-O1``, once per machine), while ``-O0`` gains nothing over CasADi's interpreter."""
         if compile is None:
             compile = None if AUTO_COMPILE else False
         key = (dataclasses.astuple(weights), bool(hessian), compile)
         if key not in self._derivatives:
-            funs = [self.node_jacobian()] + ([self.node_hessian(weights)] if hessian else [])
+            funs = self.compiled_function_list(weights, hessian)
             pending = False
             if compile is not False:
                 # a library another process is compiling (the lower-bound stage's BackgroundCompile) is not waited
@@ -182,14 +206,15 @@ class _NodePhysics:
                 done = compile_concurrently([[f] for f in funs], enable=compile, optimisation="-O1", wait=False)
                 pending = any(ok is None for _, ok in done)
                 funs = [f[0] for f, _ in done]
+            found = NodeFunctions(funs[0], funs[1], funs[2] if hessian else None)
             if pending:
-                return funs[0], funs[1] if hessian else None
-            self._derivatives[key] = (funs[0], funs[1] if hessian else None)
+                return found
+            self._derivatives[key] = found
         return self._derivatives[key]
 
-    def derivative_functions(self, weights: TrajOptWeights, hessian: bool = True) -> list:
-        """The per-node functions :meth:`derivatives` compiles (for :class:`~posturemap.infra.codegen.BackgroundCompile`)."""
-        return [self.node_jacobian()] + ([self.node_hessian(weights)] if hessian else [])
+    def compiled_function_list(self, weights: TrajOptWeights, hessian: bool = True) -> list:
+        """The per-node functions :meth:`compiled` compiles (for :class:`~posturemap.infra.codegen.BackgroundCompile`)."""
+        return [self.node_constraints, self.node_jacobian()] + ([self.node_hessian(weights)] if hessian else [])
 
     def tangent_basis(self, z, kind: str) -> np.ndarray:
         """Orthonormal rows spanning the null space of the placement (``"z"``) or velocity (``"v"``) constraints."""

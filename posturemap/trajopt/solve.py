@@ -45,7 +45,7 @@ def solve_posture_shift(problem: PostureShiftProblem, initial_guess=None, *, hes
     (:func:`map_multipliers`) and a small initial barrier parameter, so a solve on a refined mesh
     continues from the coarse optimum instead of re-entering the barrier path.  A solve that does not
     converge returns its last iterate with ``converged=False`` and IPOPT's status; it does not raise.
-    ``compile``: the per-node derivatives as C (:meth:`~posturemap.trajopt.physics._NodePhysics.derivatives`;
+    ``compile``: the per-node derivatives as C (:meth:`~posturemap.trajopt.physics._NodePhysics.compiled`;
     None when a compiler is there, same iterates either way)."""
     if not isinstance(problem, PostureShiftProblem):
         raise TrajOptError(f"problem must be a PostureShiftProblem, got {type(problem).__name__}")

@@ -51,7 +51,8 @@ class _ShiftNLP:
         self.ph = ph
         if hessian not in ("exact", "limited-memory"):
             raise TrajOptError(f"hessian must be 'exact' or 'limited-memory', got {hessian!r}")
-        self.node_jacobian, self.node_hessian = ph.derivatives(problem.weights, hessian == "exact", compile)
+        funs = ph.compiled(problem.weights, hessian == "exact", compile)
+        self.node_jacobian, self.node_hessian = funs.jacobian, funs.hessian
         N = int(problem.n_intervals)
         self.N = N
         n1 = N + 1
@@ -71,8 +72,8 @@ class _ShiftNLP:
         p_Pv1 = ca.MX.sym("Pv1", 8, nv)
         P = ca.vertcat(p_z0, p_z1, ca.vec(p_ref), p_tol, ca.vec(p_Pz1), ca.vec(p_Pv0), ca.vec(p_Pv1))
         self.n_params = int(P.numel())
-        mapped = ph.node.map(n1)
-        xdot, gpath, com, effort, e2, a2, acc2 = mapped(X, U, W)
+        xdot, gpath, com = funs.constraints.map(n1)(X, U, W)
+        effort, e2, a2, acc2 = ph.node_objective.map(n1)(X, U, W)
         cL, cR = self.scheme_weights(problem)
         Hrow = ca.DM(np.tile(h, (nx, 1)))
         defects = X[:, 1:] - X[:, :-1] - Hrow * (ca.DM(cL) * xdot[:, :-1] + ca.DM(cR) * xdot[:, 1:])
@@ -123,6 +124,10 @@ class _ShiftNLP:
         else:
             opts["hess_lag"] = self._hessian(problem, x, P, quad, track)
         opts["jac_g"] = self._jacobian(problem, Y, x, P, gg, ca.vertcat(*g[n_nonlinear:]), track)
+        # no gradient of the Lagrangian in CasADi's Nlpsol (for the parameters' multipliers, which nothing reads): it
+        # would differentiate the constraints through their compiled library, which has no derivatives (the
+        # Jacobian and Hessian above are their own libraries)
+        opts.update({"no_nlp_grad": True, "calc_lam_p": False})
         self.solver = ca.nlpsol("posture_shift", "ipopt", {"x": x, "p": P, "f": J, "g": gg}, opts)
         self.g_fun = ca.Function("g", [x, P], [gg])
         self.f_fun = ca.Function("f", [x, P], [J])
@@ -278,8 +283,7 @@ def _triplet(rows, cols, vals, n_rows, n_cols) -> ca.DM:
 def _nlp_for(problem: PostureShiftProblem, hessian, ipopt_options, expand=False, compile=None) -> _ShiftNLP:
     # which derivatives the NLP gets (compiled, or interpreted while their library is being compiled) is part of
     # its identity: an NLP built on the interpreter is not reused once the library is there
-    kinds = tuple(f is not None and f.is_a("External")
-                  for f in node_physics(problem).derivatives(problem.weights, hessian == "exact", compile))
+    kinds = node_physics(problem).compiled(problem.weights, hessian == "exact", compile).kinds()
     key = (_physics_key(problem), int(problem.n_intervals), problem.mesh, float(problem.horizon), problem.com_tracking,
            problem.rest_at_ends, problem.activation_scheme, dataclasses.astuple(problem.weights), hessian,
            json.dumps(ipopt_options, sort_keys=True), expand, compile, kinds)

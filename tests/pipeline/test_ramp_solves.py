@@ -2,6 +2,7 @@
 import pytest
 
 from posturemap.pipeline import ramp_solves as rs
+from posturemap.trajopt.physics import NodeFunctions
 
 
 def test_a_ramp_tries_its_guesses_in_order_and_records_the_one_that_converged(tmp_path, monkeypatch):
@@ -160,8 +161,8 @@ def test_the_stage_records_how_the_derivatives_were_evaluated(monkeypatch):
         def __init__(self, kind):
             self.kind = kind
 
-        def derivatives(self, weights):
-            return Fn(self.kind), Fn(self.kind)
+        def compiled(self, weights):
+            return NodeFunctions(Fn(self.kind), Fn(self.kind), Fn(self.kind))
 
     class Problem:
         weights = None

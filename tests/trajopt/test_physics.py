@@ -28,8 +28,8 @@ def test_sole_residuals_and_bounds_at_a_standing_posture(tiny):
     assert ph.tangent_basis(tiny.z_start, "z").shape[0] == 8 == ph.tangent_basis(tiny.z_start, "v").shape[0]
 
 
-def test_compiled_node_derivatives_equal_the_interpreted_ones(tiny, tiny_solution):
-    """The per-node Jacobian and Hessian compiled to C (-O1; about a minute, once per machine) give the
+def test_compiled_node_functions_equal_the_interpreted_ones(tiny, tiny_solution):
+    """The per-node constraints, Jacobian and Hessian compiled to C (-O1; about a minute, once per machine) give the
     interpreter's values, and a solve with them takes the same iterates to the same optimum."""
     import shutil
 
@@ -38,12 +38,15 @@ def test_compiled_node_derivatives_equal_the_interpreted_ones(tiny, tiny_solutio
         pytest.skip("no C compiler")
     from posturemap.trajopt.physics import node_physics
     ph = node_physics(tiny)
-    J, H = ph.derivatives(tiny.weights, compile=False)
-    Jc, Hc = ph.derivatives(tiny.weights, compile=True)
-    assert Jc is not J and Hc is not H and Jc.name() == J.name()
+    C, J, H = ph.compiled(tiny.weights, compile=False)
+    Cc, Jc, Hc = ph.compiled(tiny.weights, compile=True)
+    assert Jc is not J and Hc is not H and Jc.name() == J.name() and Cc.is_a("External") and not C.is_a("External")
     rng = np.random.default_rng(4)
     y = np.concatenate([tiny.z_start, rng.normal(0, 0.1, ph.nv), rng.uniform(0, 1, ph.nm), rng.uniform(0, 1, ph.nm),
                         rng.normal(0, 1, 7), rng.normal(0, 1, ph.nv), rng.normal(0, 0.5, 12)])
+    xuw = (y[:ph.nx], y[ph.nx:ph.nx + ph.nu], y[ph.nx + ph.nu:])
+    for a, b in zip(C(*xuw), Cc(*xuw)):
+        np.testing.assert_array_equal(np.array(b), np.array(a))
     for a, b in zip(J(y), Jc(y)):
         np.testing.assert_allclose(np.array(b), np.array(a), rtol=1e-13, atol=1e-13)
     args = [y, 0.7, rng.normal(size=ph.nx), rng.normal(size=ph.n_path), rng.normal(size=2)]
@@ -53,9 +56,9 @@ def test_compiled_node_derivatives_equal_the_interpreted_ones(tiny, tiny_solutio
     assert abs(fast.objective - tiny_solution.objective) <= 1e-9 * max(1.0, abs(tiny_solution.objective))
 
 
-def test_derivatives_being_compiled_elsewhere_are_interpreted_and_not_kept(tiny, monkeypatch):
-    """While another process compiles the node derivatives (compile_concurrently gives them back with None),
-    derivatives() hands out the interpreted functions without keeping them: the next call asks again and
+def test_node_functions_being_compiled_elsewhere_are_interpreted_and_not_kept(tiny, monkeypatch):
+    """While another process compiles the node functions (compile_concurrently gives them back with None),
+    compiled() hands out the interpreted functions without keeping them: the next call asks again and
     keeps what it gets once the libraries are there."""
     from posturemap.trajopt import physics
     ph = physics._NodePhysics(tiny)
@@ -68,12 +71,12 @@ def test_derivatives_being_compiled_elsewhere_are_interpreted_and_not_kept(tiny,
     monkeypatch.setattr(physics, "compile_concurrently", fake)
     monkeypatch.setattr(physics, "AUTO_COMPILE", True)
     w = tiny.weights
-    first = ph.derivatives(w, compile=None)
-    assert [f.name() for f in first] == ["node_jacobian", "node_hessian"] and calls == [False]
-    assert not first[0].is_a("External") and not first[1].is_a("External")
-    ph.derivatives(w, compile=None)
+    first = ph.compiled(w, compile=None)
+    assert [f.name() for f in first] == ["node_constraints", "node_jacobian", "node_hessian"] and calls == [False]
+    assert first.kinds() == (False, False, False)
+    ph.compiled(w, compile=None)
     assert len(calls) == 2                                  # pending: asked again
-    ph.derivatives(w, compile=None)
-    ph.derivatives(w, compile=None)
+    ph.compiled(w, compile=None)
+    ph.compiled(w, compile=None)
     assert len(calls) == 3                                  # there: kept
-    assert [f.name() for f in ph.derivative_functions(w)] == ["node_jacobian", "node_hessian"]
+    assert [f.name() for f in ph.compiled_function_list(w)] == ["node_constraints", "node_jacobian", "node_hessian"]
