@@ -202,6 +202,10 @@ class BackgroundCompile:
         finally:
             fh.close()
 
+    def running(self) -> int:
+        """How many compilers are still running (each keeps one core busy)."""
+        return sum(t.is_alive() for t in self.threads)
+
     def join(self) -> dict:
         """Wait for the compiles; what they took (wall s since the start) and any failure."""
         for t in self.threads:

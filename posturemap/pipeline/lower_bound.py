@@ -33,10 +33,10 @@ and ``dynamic_activation_map[_<endpoints>].json``.
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import json
 import logging
+import os
 import time
 from pathlib import Path
 
@@ -55,8 +55,8 @@ from ..simulation.protocol import MIRROR_IMAGES, TARGETS, ProtocolContext, spec_
 from ..simulation.simulator import SimulationResult
 from ..simulation.upper_limb import UpperLimbGains
 from .folders import locked, subject_source
-from .ramp_solves import (_solve_cached, derivatives_used, finish_derivative_compile, pick_best, ramp_costs,
-                          solver_options, start_derivative_compile)
+from .ramp_solves import (TaskQueue, _solve_cached, derivatives_used, finish_derivative_compile, pick_best,
+                          ramp_costs, solve_slots, solver_options, start_derivative_compile)
 
 SCHEMA = "posturemap.lower_bound"
 SCHEMA_VERSION = 4          # 2: best of two guesses out, back reversed; 3: candidates; 4: the second only if needed
@@ -507,42 +507,42 @@ def _solve_ramps(subject_dir, settings, targets, scheduler, workers) -> tuple[di
     posture follower's run, the better kept (:func:`~posturemap.pipeline.ramp_solves.pick_best`; measured: forward,
     the run's guess converged to 78x the quasi-static optimum, left to the same one).  Each task is submitted as soon as what it needs is
     done: a ramp back once its way out is chosen (it starts from the reversed way out), a mesh study once its
-    ramp's first mesh is solved -- the workers never wait for the slowest ramp of a phase."""
+    ramp's first mesh is solved -- the workers never wait for the slowest ramp of a phase.  Ramps go before mesh
+    studies (ramps are what other tasks wait for), and while the node functions compile on this machine each
+    compiler takes a worker's core (:func:`~posturemap.pipeline.ramp_solves.solve_slots`)."""
     if not targets:
         return {}, {}
     out = Path(subject_dir) / "trajopt" / settings.endpoints
     first, mesh = {}, {}
     compiling = start_derivative_compile(_Shifts.get(subject_dir, settings).template, out, targets, settings.intervals)
+    local = None if scheduler else (workers or os.cpu_count() or 1)
     # (joined below, within the executor: its workers may still be solving on the interpreter)
     with make_executor(scheduler, workers, label="trajectory optimisation") as ex:
-        pending = {}                                   # future -> (kind, target, ramp)
+        queue = TaskQueue(ex, lambda: solve_slots(compiling, local))
         cands = {t: [] for t in targets}
         for t in targets:
-            pending[ex.submit(solve_ramp, str(subject_dir), settings, t, "up", UP_GUESSES[0])] = ("candidate", t, "up")
+            queue.add(("candidate", t, "up"), solve_ramp, str(subject_dir), settings, t, "up", UP_GUESSES[0])
 
         def first_mesh_done(t, n):
             if settings.mesh_check and first[(t, n)]["summary"]["converged"]:
-                pending[ex.submit(refine_ramp, str(subject_dir), settings, t, n)] = ("mesh", t, n)
+                # (after the ramps: nothing waits for a mesh study)
+                queue.add(("mesh", t, n), refine_ramp, str(subject_dir), settings, t, n, priority=1)
 
-        while pending:
-            done, _ = concurrent.futures.wait(list(pending), return_when=concurrent.futures.FIRST_COMPLETED)
-            for f in done:
-                kind, t, n = pending.pop(f)
-                rec = f.result()
-                if kind == "candidate":
-                    cands[t].append(rec)                     # (in UP_GUESSES order: one after the other)
-                    if not rec["summary"]["converged"] and len(cands[t]) < len(UP_GUESSES):
-                        g = UP_GUESSES[len(cands[t])]
-                        pending[ex.submit(solve_ramp, str(subject_dir), settings, t, "up", g)] = ("candidate", t, "up")
-                    else:
-                        first[(t, "up")] = pick_best(cands[t], out / f"{t}_up_N{settings.intervals}.json")
-                        pending[ex.submit(solve_ramp, str(subject_dir), settings, t, "back")] = ("first", t, "back")
-                        first_mesh_done(t, "up")
-                elif kind == "first":
-                    first[(t, n)] = rec
-                    first_mesh_done(t, n)
+        for (kind, t, n), rec in queue.results():
+            if kind == "candidate":
+                cands[t].append(rec)                     # (in UP_GUESSES order: one after the other)
+                if not rec["summary"]["converged"] and len(cands[t]) < len(UP_GUESSES):
+                    queue.add(("candidate", t, "up"), solve_ramp, str(subject_dir), settings, t, "up",
+                              UP_GUESSES[len(cands[t])])
                 else:
-                    mesh[(t, n)] = rec
+                    first[(t, "up")] = pick_best(cands[t], out / f"{t}_up_N{settings.intervals}.json")
+                    queue.add(("first", t, "back"), solve_ramp, str(subject_dir), settings, t, "back")
+                    first_mesh_done(t, "up")
+            elif kind == "first":
+                first[(t, n)] = rec
+                first_mesh_done(t, n)
+            else:
+                mesh[(t, n)] = rec
         finish_derivative_compile(compiling)
     ramps = [(t, n) for t in targets for n in ("up", "back")]
     return {r: first[r] for r in ramps}, {r: mesh[r] for r in ramps if r in mesh}

@@ -7,9 +7,11 @@ compute ledger through ``lower_bound.json``'s ``ramp_solves`` / ``reused_compute
 
 from __future__ import annotations
 
+import concurrent.futures
 import json
 import logging
 import os
+import time
 from pathlib import Path
 
 from .. import trajopt as to
@@ -93,6 +95,47 @@ def start_derivative_compile(problem, out: Path, targets, intervals: int):
     return BackgroundCompile([[f] for f in funs], optimisation="-O1")
 
 
+def solve_slots(job, local_workers: int | None) -> int:
+    """How many ramps to solve at once on ``local_workers`` processes of this machine while ``job``
+    (:func:`start_derivative_compile`'s) runs: a core per running compiler is taken from them.  Measured on the
+    left ramp back (110 iterations): 10.7 s with the compiled functions, 26.1 s on the interpreter (the Hessian
+    alone 0.6 -> 10.7 s), and solving on every core beside the compilers slowed both (the first stage from scratch
+    spent 170 s on two ramps begun meanwhile, 47 s of work compiled).  No limit for a cluster (None) or without a
+    job; at least one slot once no compiler runs."""
+    if local_workers is None:
+        return 1 << 30
+    running = 0 if job is None else job.running()
+    return max(0, local_workers - running) if running else max(1, local_workers)
+
+
+class TaskQueue:
+    """Tasks handed to an executor by priority (lowest first), then in the order they were added, no more at once
+    than ``slots()`` says (asked again as tasks end, and every second while tasks wait: a compiler's end frees a
+    slot); :meth:`results` yields (tag, result) as they finish, and tasks added meanwhile join the queue."""
+
+    def __init__(self, executor, slots):
+        self.executor, self.slots = executor, slots
+        self.ready, self.pending, self._added = [], {}, 0
+
+    def add(self, tag, fn, *args, priority: int = 0) -> None:
+        self.ready.append(((priority, self._added), tag, fn, args))
+        self._added += 1
+        self.ready.sort(key=lambda r: r[0])
+
+    def results(self):
+        while self.ready or self.pending:
+            while self.ready and len(self.pending) < self.slots():
+                _, tag, fn, args = self.ready.pop(0)
+                self.pending[self.executor.submit(fn, *args)] = tag
+            if not self.pending:
+                time.sleep(0.2)
+                continue
+            done, _ = concurrent.futures.wait(list(self.pending), timeout=1.0 if self.ready else None,
+                                              return_when=concurrent.futures.FIRST_COMPLETED)
+            for f in done:
+                yield self.pending.pop(f), f.result()
+
+
 def finish_derivative_compile(job) -> None:
     """Wait for :func:`start_derivative_compile`'s job (None: nothing to wait for); a failed compile is logged (the
     workers then compile or interpret themselves, :func:`~posturemap.infra.codegen.compile_functions`)."""
@@ -144,5 +187,5 @@ def pick_best(candidates: list[dict], path: Path) -> dict:
             "derivatives": "/".join(sorted({c.get("derivatives", "unknown") for c in candidates}))}
 
 
-__all__ = ["derivatives_used", "finish_derivative_compile", "pick_best", "ramp_costs", "solver_options",
-           "start_derivative_compile"]
+__all__ = ["TaskQueue", "derivatives_used", "finish_derivative_compile", "pick_best", "ramp_costs", "solve_slots",
+           "solver_options", "start_derivative_compile"]

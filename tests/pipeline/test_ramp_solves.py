@@ -177,3 +177,66 @@ def test_the_stage_records_how_the_derivatives_were_evaluated(monkeypatch):
     mesh = {("f", "up"): {"compute_s": 3.0, "reused": False, "derivatives": "interpreted"}}
     costs = rs.ramp_costs(first, mesh, 2)
     assert costs["derivatives"] == {"compiled": 1, "interpreted": 1} and costs["solved_now_s"] == 5.0
+
+
+def test_a_running_compiler_takes_a_local_worker_slot():
+    class Job:
+        def __init__(self, n):
+            self.n = n
+
+        def running(self):
+            return self.n
+
+    assert rs.solve_slots(None, 2) == 2 and rs.solve_slots(Job(0), 2) == 2
+    assert rs.solve_slots(Job(1), 2) == 1 and rs.solve_slots(Job(3), 2) == 0
+    assert rs.solve_slots(Job(0), 0) == 1                         # never none once no compiler runs
+    assert rs.solve_slots(Job(3), None) > 100                     # a cluster's workers are not this machine's
+
+
+def test_the_task_queue_keeps_to_its_slots_and_takes_tasks_added_meanwhile():
+    import concurrent.futures
+    import threading
+    import time
+
+    lock, state = threading.Lock(), {"now": 0, "most": 0, "order": []}
+    slots = {"n": 0}
+
+    def task(name):
+        with lock:
+            state["now"] += 1
+            state["most"] = max(state["most"], state["now"])
+            state["order"].append(name)
+        time.sleep(0.05)
+        with lock:
+            state["now"] -= 1
+        return name.upper()
+
+    with concurrent.futures.ThreadPoolExecutor(4) as ex:
+        q = rs.TaskQueue(ex, lambda: slots["n"])
+        for name in ("a", "b", "c"):
+            q.add(name, task, name)
+        threading.Timer(0.3, lambda: slots.update(n=2)).start()   # no slot until a "compiler" ends
+        t0, seen = time.perf_counter(), []
+        for tag, result in q.results():
+            seen.append((tag, result))
+            if tag == "a":
+                q.add("d", task, "d")
+    assert time.perf_counter() - t0 >= 0.3 and state["most"] == 2
+    assert state["order"][:2] == ["a", "b"] and sorted(seen) == [("a", "A"), ("b", "B"), ("c", "C"), ("d", "D")]
+
+
+def test_the_task_queue_hands_out_the_lowest_priority_first():
+    order = []
+
+    class Now:                                                  # an executor that runs each task at once
+        def submit(self, fn, *args):
+            import concurrent.futures
+            f = concurrent.futures.Future()
+            f.set_result(fn(*args))
+            return f
+
+    q = rs.TaskQueue(Now(), lambda: 1)
+    q.add("mesh", order.append, "mesh", priority=1)
+    q.add("up", order.append, "up")
+    q.add("back", order.append, "back")
+    assert [tag for tag, _ in q.results()] == ["up", "back", "mesh"] and order == ["up", "back", "mesh"]
