@@ -12,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 import dataclasses
 import io
+import json
 
 import numpy as np
 
@@ -34,6 +35,7 @@ from ..feedback.perturbations import reaching_arm, run_trial, with_loaded_dynami
 from ..feedback.setup import seed000_context
 from ..infra import progress
 from ..infra.executors import make_executor
+from ..infra.memo import ProcessCache
 from ..infra.stage_cache import cached_stage, reusable, write_summary
 from ..infra.artifacts import input_hash, read_verified_json, write_verified_bytes
 from ..simulation.protocol import CONDITIONS, ProtocolContext, TARGETS, run_one, spec_from_artifacts, tracking_error
@@ -164,7 +166,8 @@ COMBINED_CONDITION = "combined"
 FEEDBACK_CONDITIONS = ANN_CONDITIONS + (COMBINED_CONDITION,)
 
 
-def run_posture_shift_feedback_stage(subject_dir, gains: DirectionalGains = SEED_EXTERNAL_GAINS, train_settings=None) -> dict:
+def run_posture_shift_feedback_stage(subject_dir, gains: DirectionalGains = SEED_EXTERNAL_GAINS, train_settings=None,
+                                     scheduler=None, workers=None) -> dict:
     """Seed 002's posture-shift protocol with this controller as a further condition (beside upper limbs
     alone, baseline and the posture follower): ``seed000_posture_shift.json`` in the seed-002 subject's
     folder, the runs as ``simulations/ann_feedback*_<target>.npz`` and the network as
@@ -207,42 +210,35 @@ def run_posture_shift_feedback_stage(subject_dir, gains: DirectionalGains = SEED
                         metadata={"directional_maxima": map_maxima_from_polygon(poly), "model_hash": ctx.model.model_hash,
                                   "note": "seed 000's controller on the seed-002 subject (simulated)"})
         save_ann(net, subject_dir / "seed000_posture_shift_ann.json")
-        sim = with_loaded_dynamics(Simulator(ctx.model, ctx.muscles, ctx.neutral.z, spec.config,
-                                             UpperLimbPD(ul, spec.n_filter, spec.config.upper_limb_period)))
         sims.mkdir(parents=True, exist_ok=True)
-        window = spec.config.effort_window
-        effort, tracking, active, peak_acc, peak_dev, failed = {}, {}, {}, {}, {}, []
-        omega = free_body_omega(ul.KP, ctx.model.total_mass)
-        bar = progress.Bar("seed 000 controller in the posture shifts", len(TARGETS) * len(FEEDBACK_CONDITIONS), "run")
-        commands = {}
+        effort, tracking, active, peak_acc, peak_dev, failed, commands = {}, {}, {}, {}, {}, [], {}
+        runs = [(t, cond) for t in TARGETS for cond in FEEDBACK_CONDITIONS]
+        # the 15 runs are independent: on the executor's workers (forked after the network is saved and this
+        # process's protocol context is built, so they inherit both); each worker saves its run
+        with make_executor(scheduler, workers, label="seed 000 controller in the posture shifts") as ex:
+            futures = {(t, cond): ex.submit(_posture_shift_feedback_run, str(subject_dir), cond, t,
+                                            dataclasses.asdict(gains), ul.to_dict()) for t, cond in runs}
+            done = {k: f.result() for k, f in futures.items()}
         for t in TARGETS:
             if protocol:
                 row = {c: protocol["efforts_N"].get(c, {}).get(t) for c in CONDITIONS}
             else:
                 row = {c: run_one(spec, c, t, ul.as_vector().tolist())["mean_effort_N"] for c in CONDITIONS}
-            for cond, deadband in zip(FEEDBACK_CONDITIONS, (DEADBAND_FRACTION, 0.0, DEADBAND_FRACTION)):
-                ctrl = AccelerationFeedback(net, table, ctx.muscles.names, gains=gains, deadband=deadband,
-                                            estimator=TrueComAcceleration(sim.dynamics, ctx.model), log=True)
-                if cond == COMBINED_CONDITION:
-                    ref = ReferenceAcceleration.from_command(ctx.command(t), omega)
-                    commands[t] = ref.describe()
-                    ctrl = CombinedController(PostureFollower(ctx.activation_map, ctx.muscles.names), ctrl, ref,
-                                              log=True)
-                res = sim.run(ctrl, ctx.command(t), label=f"{cond}/{t}")
-                res.save(sims / f"{cond}_{t}.npz", dtype=np.float32)
-                bar.update()
-                if res.metrics["failed"]:
-                    failed.append(f"{cond}/{t}: {res.metrics['failure']}")
+            for cond in FEEDBACK_CONDITIONS:
+                r = done[(t, cond)]
+                if r["failed"]:
+                    failed.append(f"{cond}/{t}: {r['failure']}")
                     row[cond] = None
                 else:
-                    row[cond] = res.metrics["mean_effort_N"]
-                    tracking.setdefault(cond, {})[t] = tracking_error(res, window)["rms_m"]
-                active.setdefault(cond, {})[t] = float(np.mean([e["W"].max() > 0 for e in ctrl.log]))
-                peak_acc.setdefault(cond, {})[t] = float(1e3 * np.max(np.abs([e["acc"] for e in ctrl.log])))
+                    row[cond] = r["mean_effort_N"]
+                    tracking.setdefault(cond, {})[t] = r["tracking_rms_m"]
+                active.setdefault(cond, {})[t] = r["fraction_active"]
+                peak_acc.setdefault(cond, {})[t] = r["peak_acc_mm_s2"]
                 if cond == COMBINED_CONDITION:
-                    peak_dev[t] = float(1e3 * np.max(np.abs([e["deviation"] for e in ctrl.log])))
+                    peak_dev[t] = r["peak_deviation_mm_s2"]
+                    commands[t] = r["command"]
             effort[t] = row
-        bar.close()
+        omega = free_body_omega(ul.KP, ctx.model.total_mass)
         return {"schema": "posturemap.posture_shift_feedback", "schema_version": 3,
                 "conditions": list(CONDITIONS) + list(FEEDBACK_CONDITIONS), "effort_N": effort, "tracking_rms_m": tracking,
                 "failed": failed, "gains": dataclasses.asdict(gains), "upper_limb_gains": ul.to_dict(),
@@ -265,6 +261,44 @@ def run_posture_shift_feedback_stage(subject_dir, gains: DirectionalGains = SEED
     return cached_stage(subject_dir / "seed000_posture_shift.json", key, compute,
                         [subject_dir / "seed000_posture_shift_ann.json"]
                         + [sims / f"{c}_{t}.npz" for c in FEEDBACK_CONDITIONS for t in TARGETS])
+
+
+_FEEDBACK_SIMULATORS = ProcessCache("seed-000 posture-shift simulators", maxsize=1)
+
+
+def _posture_shift_feedback_run(subject_dir: str, cond: str, target: str, gains: dict, ul: dict) -> dict:
+    """Worker entry point of :func:`run_posture_shift_feedback_stage`: one feedback condition's run of one shift
+    (saved as ``simulations/<cond>_<target>.npz``) and what the stage reports of it."""
+    subject_dir = Path(subject_dir)
+    spec = spec_from_artifacts(subject_dir, subject_source(subject_dir))
+    ctx = ProtocolContext.get(spec)
+    table0 = table_for_subject(spec.subject)
+    pw_base = ActivationAdapter(table0, ctx.muscles.names)(ctx.baseline)
+    table = ChannelTable(tuple(dataclasses.replace(c, pw_min_us=float(p)) for c, p in zip(table0.channels, pw_base)))
+    ul_gains = UpperLimbGains.from_dict(ul)
+    net = load_ann(subject_dir / "seed000_posture_shift_ann.json", expected_model_hash=ctx.model.model_hash)
+    sim = _FEEDBACK_SIMULATORS.get((str(subject_dir), json.dumps(ul, sort_keys=True)), lambda: with_loaded_dynamics(
+        Simulator(ctx.model, ctx.muscles, ctx.neutral.z, spec.config,
+                  UpperLimbPD(ul_gains, spec.n_filter, spec.config.upper_limb_period))), guards=(ctx.model,))
+    deadband = 0.0 if cond == "ann_feedback_no_deadband" else DEADBAND_FRACTION
+    ctrl = AccelerationFeedback(net, table, ctx.muscles.names, gains=DirectionalGains(**gains), deadband=deadband,
+                                estimator=TrueComAcceleration(sim.dynamics, ctx.model), log=True)
+    out = {}
+    if cond == COMBINED_CONDITION:
+        ref = ReferenceAcceleration.from_command(ctx.command(target), free_body_omega(ul_gains.KP, ctx.model.total_mass))
+        out["command"] = ref.describe()
+        ctrl = CombinedController(PostureFollower(ctx.activation_map, ctx.muscles.names), ctrl, ref, log=True)
+    res = sim.run(ctrl, ctx.command(target), label=f"{cond}/{target}")
+    res.save(subject_dir / "simulations" / f"{cond}_{target}.npz", dtype=np.float32)
+    failed = bool(res.metrics["failed"])
+    out.update({"failed": failed, "failure": res.metrics.get("failure"),
+                "mean_effort_N": None if failed else res.metrics["mean_effort_N"],
+                "tracking_rms_m": None if failed else tracking_error(res, spec.config.effort_window)["rms_m"],
+                "fraction_active": float(np.mean([e["W"].max() > 0 for e in ctrl.log])),
+                "peak_acc_mm_s2": float(1e3 * np.max(np.abs([e["acc"] for e in ctrl.log])))})
+    if cond == COMBINED_CONDITION:
+        out["peak_deviation_mm_s2"] = float(1e3 * np.max(np.abs([e["deviation"] for e in ctrl.log])))
+    return out
 
 
 def run_induced_stage(out_dir, subject: str = "nataraj2012", n_trials: int = 80, seed: int = 2012,
