@@ -120,6 +120,11 @@ def variant_subject(source: str, strength: float, folder: Path) -> str:
     return str(out)
 
 
+def _variant(subject_dir: str, spec: ProtocolSpec, element: str, value) -> tuple[ProtocolSpec, dict | None]:
+    """Worker entry point: :meth:`_Inputs.variant` of the subject folder's default body."""
+    return _Inputs(Path(subject_dir), spec).variant(element, value)
+
+
 def neutral_run(spec: ProtocolSpec, condition: str, gains_vector) -> dict:
     """Worker entry point: standing at neutral for the protocol's duration; the steady effort of its last 3 s."""
     res = ProtocolContext.get(spec).run(condition, "neutral", UpperLimbGains.from_vector(gains_vector))
@@ -304,13 +309,6 @@ def _sensitivity(subject_dir, gains, spec, elements, scheduler, workers) -> dict
     rows = {"default": {"id": "default", "element": "default", "value": None, "changes": {},
                         "source_status": "the subject's body (every element at its default)",
                         "spec": inputs.spec, "statics": inputs.statics}}
-    for e in elements:
-        for v in e.values:
-            if v != inputs.defaults[e.name]:
-                s, st = inputs.variant(e.name, v)
-                rows[f"{e.name}={value_text(v)}"] = {"id": f"{e.name}={value_text(v)}", "element": e.name, "value": v,
-                                           "changes": {e.name: v}, "source_status": e.source_status, "spec": s,
-                                           "statics": st}
     default_shifts = _default_shifts(inputs, gains)
     gv = gains.as_vector().tolist()
     # the right-side shifts are the left-side ones mirrored (every element is bilateral, the body mirror-
@@ -318,6 +316,13 @@ def _sensitivity(subject_dir, gains, spec, elements, scheduler, workers) -> dict
     # only if it disagrees (mirror_shifts)
     mirror = mirror_plan(TARGETS) if ProtocolContext.get(inputs.spec).model.has_mirror else None
     with make_executor(scheduler, workers, label="sensitivity runs") as ex:
+        # the variants' statics and maps on the workers too (each writes its own folder)
+        made = {f"{e.name}={value_text(v)}": (e, v, ex.submit(_variant, str(subject_dir), inputs.spec, e.name, v))
+                for e in elements for v in e.values if v != inputs.defaults[e.name]}
+        for rid, (e, v, f) in made.items():
+            s, st = f.result()
+            rows[rid] = {"id": rid, "element": e.name, "value": v, "changes": {e.name: v},
+                         "source_status": e.source_status, "spec": s, "statics": st}
         futures = {}
         for rid, r in rows.items():
             for c in CONDITIONS:
