@@ -220,6 +220,28 @@ def solve_grid(problem: AccelMapProblem, step: float = SEED_STEP, tolerance: flo
                    step, tolerance)
 
 
+def solve_grid_in_pieces(problem: AccelMapProblem, pieces: int, executor=None, step: float = SEED_STEP,
+                         tolerance: float = SEED_TOLERANCE, **kw) -> MapGrid:
+    """:func:`solve_grid` with the serpentine cut into ``pieces`` contiguous runs, each warm-started along itself
+    from a cold start (on ``executor``'s workers when given), then joined in the serpentine's order.  The pieces
+    are fixed by ``pieces``, not by the workers, so the result does not depend on how many cores solve it; it
+    differs from the one-piece sweep only by the warm starts at the pieces' joins (OSQP's tolerance)."""
+    if pieces < 1:
+        raise ValueError(f"pieces must be >= 1, got {pieces}")
+    ap_axis, ml_axis = target_grid(problem, step)
+    T = serpentine(ap_axis, ml_axis)
+    parts = [p for p in np.array_split(T, pieces) if len(p)]
+    t0 = time.perf_counter()
+    if executor is None:
+        grids = [solve_grid(problem, step, tolerance, targets=p, **kw) for p in parts]
+    else:
+        futures = [executor.submit(solve_grid, problem, step, tolerance, targets=p, **kw) for p in parts]
+        grids = [f.result() for f in futures]
+    return MapGrid(problem, ap_axis, ml_axis, T, np.vstack([g.W for g in grids]),
+                   np.concatenate([g.feasible for g in grids]), np.concatenate([g.residual for g in grids]),
+                   np.concatenate([g.relaxed for g in grids]), "osqp", time.perf_counter() - t0, step, tolerance)
+
+
 def solve_grid_slsqp(problem: AccelMapProblem, step: float = SEED_STEP, tolerance: float = SEED_TOLERANCE,
                      targets=None, ftol: float = 1e-10, maxiter: int = 200) -> MapGrid:
     """The same grid with SciPy's SLSQP (for the benchmark), warm-started from the previous feasible solution."""

@@ -19,7 +19,7 @@ import numpy as np
 from ..control.base import PostureFollower, constant_stimulation
 from ..feedback import ann as ann_mod
 from ..feedback.accel_map import (AccelMapProblem, map_maxima_from_polygon, map_summary, problem_from_induced_json,
-                                  solve_grid, zonotope_polygon)
+                                  solve_grid, solve_grid_in_pieces, zonotope_polygon)
 from ..feedback.accelerometers import (BodyAccelerometers, IDEAL, MOVEMENT_TYPES, SensorSpec, StepwiseModel,
                                        TrueComAcceleration, fit_com_regression, regression_scores, sensor_data)
 from ..feedback.ann import TrainSettings, load_ann, save_ann, train_ann
@@ -161,6 +161,7 @@ def run_combined_evaluation_stage(out_dir, n_trials: int = 30) -> dict:
 
 
 ANN_CONDITIONS = ("ann_feedback", "ann_feedback_no_deadband")
+GRID_PIECES = 2        # the posture-shift map's grid in this many serpentine pieces (fixed: the same grid on any cores)
 # the combined controller (posturemap.feedback.combined): follower + the ann_feedback path on the deviation
 COMBINED_CONDITION = "combined"
 FEEDBACK_CONDITIONS = ANN_CONDITIONS + (COMBINED_CONDITION,)
@@ -190,8 +191,9 @@ def run_posture_shift_feedback_stage(subject_dir, gains: DirectionalGains = SEED
     summary_path = subject_dir / "protocol_summary.json"
     protocol = read_verified_json(summary_path) if summary_path.exists() else None
     ul = UpperLimbGains.from_dict(protocol["gains"]) if protocol else UpperLimbGains.paper()
-    key = input_hash("posture_shift", 7, dataclasses.asdict(gains), (subject_dir / "joint_angle_map.json").read_text(),
-                     (subject_dir / "activation_map.json").read_text(), spec.baseline_activations, ul.to_dict(),
+    key = input_hash("posture_shift", 8, GRID_PIECES, dataclasses.asdict(gains),
+                     (subject_dir / "joint_angle_map.json").read_text(), (subject_dir / "activation_map.json").read_text(),
+                     spec.baseline_activations, ul.to_dict(),
                      protocol.get("key") if protocol else None)
     sims = subject_dir / "simulations"
 
@@ -203,19 +205,22 @@ def run_posture_shift_feedback_stage(subject_dir, gains: DirectionalGains = SEED
         ind = induced_accelerations(ctx.model, ctx.muscles, table, ctx.neutral.z)
         keep = [c.name for c in ind.channels if c.total > 1e-6]
         problem = AccelMapProblem.from_induced(ind, keep)
-        grid = solve_grid(problem)
         poly = zonotope_polygon(problem)
-        X, Y = grid.feasible_data()
-        net = train_ann(X, Y, problem.names, train_settings or TrainSettings(), polygon=poly,
-                        metadata={"directional_maxima": map_maxima_from_polygon(poly), "model_hash": ctx.model.model_hash,
-                                  "note": "seed 000's controller on the seed-002 subject (simulated)"})
-        save_ann(net, subject_dir / "seed000_posture_shift_ann.json")
         sims.mkdir(parents=True, exist_ok=True)
         effort, tracking, active, peak_acc, peak_dev, failed, commands = {}, {}, {}, {}, {}, [], {}
         runs = [(t, cond) for t in TARGETS for cond in FEEDBACK_CONDITIONS]
-        # the 15 runs are independent: on the executor's workers (forked after the network is saved and this
-        # process's protocol context is built, so they inherit both); each worker saves its run
+        # the grid's pieces and the 15 runs are independent tasks on the executor's workers (forked after this
+        # process's protocol context is built: they inherit it); each run loads the saved network and saves its run
         with make_executor(scheduler, workers, label="seed 000 controller in the posture shifts") as ex:
+            # measured on this 125,490-target grid: 22.9 -> 12.6 s in two pieces on 2 cores; one target (the join)
+            # differs, by 2.6e-6, and no feasibility flips
+            grid = solve_grid_in_pieces(problem, GRID_PIECES, ex)
+            X, Y = grid.feasible_data()
+            net = train_ann(X, Y, problem.names, train_settings or TrainSettings(), polygon=poly,
+                            metadata={"directional_maxima": map_maxima_from_polygon(poly),
+                                      "model_hash": ctx.model.model_hash,
+                                      "note": "seed 000's controller on the seed-002 subject (simulated)"})
+            save_ann(net, subject_dir / "seed000_posture_shift_ann.json")
             futures = {(t, cond): ex.submit(_posture_shift_feedback_run, str(subject_dir), cond, t,
                                             dataclasses.asdict(gains), ul.to_dict()) for t, cond in runs}
             done = {k: f.result() for k, f in futures.items()}

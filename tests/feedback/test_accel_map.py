@@ -134,3 +134,20 @@ def test_bad_problems_are_refused():
         AccelMapProblem(("a", "b"), [0.1], [0.1, 0.2])
     with pytest.raises(ValueError):
         AccelMapProblem(("a",), [np.nan], [0.1])
+
+
+def test_the_grid_in_pieces_is_the_serpentine_sweep_up_to_its_joins():
+    """Pieces of the serpentine solved apart (inline and on an executor) give the one-piece sweep's targets and
+    feasibility, and the same solutions but within OSQP's tolerance where a piece starts cold."""
+    import concurrent.futures
+    from posturemap.feedback.accel_map import solve_grid_in_pieces
+    problem = AccelMapProblem(("a", "b", "c", "d"), [0.3, -0.2, 0.1, 0.05], [0.1, 0.25, -0.3, 0.2])
+    one = solve_grid(problem, step=0.02)
+    with pytest.raises(ValueError, match="pieces"):
+        solve_grid_in_pieces(problem, 0, step=0.02)
+    with concurrent.futures.ThreadPoolExecutor(2) as ex:
+        for grid in (solve_grid_in_pieces(problem, 3, step=0.02), solve_grid_in_pieces(problem, 3, ex, step=0.02)):
+            assert np.array_equal(grid.targets, one.targets) and np.array_equal(grid.feasible, one.feasible)
+            both = grid.feasible
+            assert np.max(np.abs(grid.W[both] - one.W[both])) < 1e-4
+            assert grid.n_feasible > 50
