@@ -269,7 +269,7 @@ def refine_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, nam
     path = out / f"{target}_{name}_N{settings.intervals}_mesh.json"
     want = {"problem": json.loads(to_json(problem.to_dict())), "first_objective": first.objective,
             "threshold": settings.mesh_threshold, "max_rounds": settings.refine_rounds,
-            "max_intervals": settings.max_intervals, "solver_options": solver_options(), "version": 1}
+            "max_intervals": settings.max_intervals, "solver_options": solver_options(), "version": 2}
     if path.exists():
         try:
             old = read_verified_json(path)

@@ -134,16 +134,39 @@ def guess_from_simulation(problem: PostureShiftProblem, result, t_offset: float 
 
 
 def guess_from_solution(problem: PostureShiftProblem, solution: PostureShiftSolution) -> dict:
-    """A solution (e.g. on a coarser mesh) interpolated onto the problem's nodes."""
+    """A solution (e.g. on a coarser mesh) on the problem's nodes: the states of the trapezoidal rows (z, v, and the
+    activations under the trapezoidal scheme) on the transcription's own interpolant -- the quadratic whose slope
+    runs linearly from f_k to f_k+1, f the node's state derivative -- everything else linear between nodes.
+
+    Why: between two nodes the trapezoidal defects are those of that quadratic, so the guess already satisfies the
+    halved mesh's defects to O(h^3); linear states miss each midpoint by h (f_k - f_k+1) / 8.  Measured on the
+    lower bound's mesh checks (40 -> 80 intervals, warm-started): 575 -> 375 IPOPT iterations over the six ramps
+    (left back 145 -> 55, left diagonal back 106 -> 27, the left diagonal up 74 -> 85), the same optima to 2e-5."""
     if abs(solution.t[-1] - problem.horizon) > 1e-9:
         raise TrajOptError(f"the solution lasts {solution.t[-1]} s, the problem {problem.horizon} s")
-    s = solution.interpolate(problem.times)
-    X = np.vstack([s["z"].T, s["v"].T, s["activations"].T])
-    U = np.vstack([s["excitations"].T, (s["shoulder_forces"].reshape(-1, 6) / FORCE_SCALE).T,
-                   s["torso_moments"][None, :] / MOMENT_SCALE])
-    lam = solution.sole_wrenches.reshape(len(solution.t), 12) / (problem.model.total_mass * GRAVITY)
-    lam_i = np.stack([np.interp(problem.times, solution.t, lam[:, j]) for j in range(12)], axis=-1)
-    W = np.vstack([s["vdot"].T, lam_i.T])
+    ph = node_physics(problem)
+
+    def nodes_at(times):
+        s = solution.interpolate(times)
+        X = np.vstack([s["z"].T, s["v"].T, s["activations"].T])
+        U = np.vstack([s["excitations"].T, (s["shoulder_forces"].reshape(-1, 6) / FORCE_SCALE).T,
+                       s["torso_moments"][None, :] / MOMENT_SCALE])
+        lam = solution.sole_wrenches.reshape(len(solution.t), 12) / (problem.model.total_mass * GRAVITY)
+        lam_i = np.stack([np.interp(times, solution.t, lam[:, j]) for j in range(12)], axis=-1)
+        return X, U, np.vstack([s["vdot"].T, lam_i.T])
+
+    t = np.asarray(problem.times, dtype=float)
+    X, U, W = nodes_at(t)                                       # linear between the solution's nodes
+    ts = np.asarray(solution.t, dtype=float)
+    Xs, Us, Ws = nodes_at(ts)
+    F = np.array(ph.node.map(ts.size)(Xs, Us, Ws)[0])            # state derivatives at the solution's nodes
+    k = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, ts.size - 2)
+    h = ts[k + 1] - ts[k]
+    tau = np.clip(t - ts[k], 0.0, h)
+    rows = ph.nz + ph.nv + (ph.nm if problem.activation_scheme != "backward-euler" else 0)
+    # the quadratic as the linear interpolant plus its bulge: both agree at the nodes, the bulge is
+    # (f_k - f_k+1) tau (h - tau) / (2 h), h (f_k - f_k+1) / 8 at a midpoint
+    X[:rows] += (F[:rows, k] - F[:rows, k + 1]) * (tau * (h - tau) / (2 * h))
     return {"X": X, "U": U, "W": W, "source": "solution"}
 
 

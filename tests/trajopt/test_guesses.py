@@ -48,3 +48,21 @@ def test_the_reversed_opposite_ramp_is_a_guess_of_the_way_back(tiny, tiny_soluti
     assert sol.converged
     with pytest.raises(to.TrajOptError, match="end posture"):
         to.guess_from_reversed(tiny, tiny_solution)                               # not the opposite ramp
+
+
+def test_a_solution_on_the_halved_mesh_follows_the_trapezoids_quadratic(tiny, tiny_solution):
+    """At the solution's own nodes the guess is the solution; at the midpoints the trapezoidal rows (z, v) are its
+    quadratic interpolant, h (f_k - f_k+1) / 8 off the straight line; the activations (backward Euler) stay linear."""
+    fine = tiny.halved()
+    g = to.guess_from_solution(fine, tiny_solution)
+    lin = tiny_solution.interpolate(fine.times)
+    ph = to.node_physics(tiny)
+    nz, nv = ph.nz, ph.nv
+    np.testing.assert_allclose(g["X"][:nz, 0::2], tiny_solution.z.T, atol=1e-12)
+    np.testing.assert_allclose(g["X"][nz + nv:, 1::2], lin["activations"].T[:, 1::2], atol=1e-12)
+    own = to.guess_from_solution(tiny, tiny_solution)
+    F = np.array(ph.node.map(tiny_solution.t.size)(own["X"], own["U"], own["W"])[0])
+    h = np.diff(tiny_solution.t)
+    bulge = g["X"][:nz + nv, 1::2] - np.vstack([lin["z"].T, lin["v"].T])[:, 1::2]
+    np.testing.assert_allclose(bulge, h * (F[:nz + nv, :-1] - F[:nz + nv, 1:]) / 8, atol=1e-12)
+    assert np.max(np.abs(bulge)) > 1e-6                          # not the straight line
