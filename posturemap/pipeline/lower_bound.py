@@ -59,7 +59,8 @@ from .ramp_solves import (TaskQueue, _solve_cached, derivatives_used, finish_der
                           ramp_costs, solve_slots, solver_options, start_derivative_compile)
 
 SCHEMA = "posturemap.lower_bound"
-SCHEMA_VERSION = 4          # 2: best of two guesses out, back reversed; 3: candidates; 4: the second only if needed
+SCHEMA_VERSION = 5          # 2: best of two guesses out, back reversed; 3: candidates; 4: the second only if
+# needed; 5: mesh checks from the quadratic interpolant (trajopt.guess_from_solution)
 ENDPOINTS = ("least-effort", "posture-optimisation")
 MIRRORS = MIRROR_IMAGES     # target -> its mirror image
 
