@@ -7,7 +7,7 @@
 enum { N = 18 };
 const char *const pm_combined_channel_names[N] = {"RMG", "RTA", "RVL", "RSM", "RAM", "RME", "RGM", "RES", "LMG", "LTA", "LVL", "LSM", "LAM", "LME", "LGM", "LES", "RSO", "LSO"};
 const double pm_combined_baseline_us[N] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-const char pm_combined_checksum[] = "c96ff5ee53e1b9040f57a82019a7debbb2d6dd83174eb517c4a8aa986e7eaf3f";
+const char pm_combined_checksum[] = "06da47052b9c5f94854183c9ce51c9225c46ca70c43296654af5473c1f834401";
 static const double PW_MIN[N] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
 static const double PW_MAX[N] = {250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0, 250.0};
 static const double THR[N] = {20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0};
