@@ -95,17 +95,20 @@ def start_derivative_compile(problem, out: Path, targets, intervals: int):
     return BackgroundCompile([[f] for f in funs], optimisation="-O1")
 
 
-def solve_slots(job, local_workers: int | None) -> int:
-    """How many ramps to solve at once on ``local_workers`` processes of this machine while ``job``
-    (:func:`start_derivative_compile`'s) runs: a core per running compiler is taken from them.  Measured on the
+def solve_slots(job, local_workers: int | None, cores: int | None = None) -> int:
+    """How many ramps to solve at once on ``local_workers`` processes of this machine (``cores``: its cores, default
+    all) while ``job`` (:func:`start_derivative_compile`'s) runs: each running compiler keeps a core.  Measured on the
     left ramp back (110 iterations): 10.7 s with the compiled functions, 26.1 s on the interpreter (the Hessian
-    alone 0.6 -> 10.7 s), and solving on every core beside the compilers slowed both (the first stage from scratch
-    spent 170 s on two ramps begun meanwhile, 47 s of work compiled).  No limit for a cluster (None) or without a
-    job; at least one slot once no compiler runs."""
+    alone 0.6 -> 10.7 s); in a from-scratch run of the stage with every worker solving beside the compilers, two
+    ramps begun meanwhile took 170 s, about 47 s of work once compiled.  No limit for a cluster (None); once no
+    compiler runs, every worker (at least one)."""
     if local_workers is None:
         return 1 << 30
     running = 0 if job is None else job.running()
-    return max(0, local_workers - running) if running else max(1, local_workers)
+    if not running:
+        return max(1, local_workers)
+    free = (cores or os.cpu_count() or 1) - running
+    return max(0, min(local_workers, free))
 
 
 class TaskQueue:

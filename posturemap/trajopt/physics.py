@@ -134,7 +134,8 @@ class _NodePhysics:
                                 ["x", "u", "w"], ["xdot", "g", "com", "effort", "e2", "a2", "acc2"])
         # the objective's integrands alone: the NLP's objective and its gradient are evaluated from this one, which
         # holds none of the dynamics (through ``node`` every objective evaluation ran the whole RNEA and muscle graph
-        # on CasADi's interpreter: measured, a third of a ramp's function-evaluation time); same expressions
+        # on CasADi's interpreter: measured, 3.0 of the 5.8 s of function evaluations of the left ramp back); same
+        # expressions
         self.node_objective = ca.Function("node_objective", [x, u, w], [effort, ca.sumsqr(e), ca.sumsqr(act),
                                                                         ca.sumsqr(acc)],
                                           ["x", "u", "w"], ["effort", "e2", "a2", "acc2"])
@@ -144,7 +145,7 @@ class _NodePhysics:
         self.n_path = int(g_path.numel())
         self._hessians = {}
         self._jacobian = None
-        self._derivatives = {}
+        self._compiled = {}
         shoulders = ca.vertcat(*[kin.frame_expr(f)[0] for f in model.stance.shoulder_frames])
         self.shoulders = ca.Function("shoulders", [z], [shoulders])
         self.muscle_forces = ca.Function("muscle_forces", [x], [F_m])
@@ -191,12 +192,13 @@ class _NodePhysics:
         the derivatives' evaluations 2.11 -> 0.86 s, the solve 4.6 -> 2.8 s, same iterates.  The constraints too, on
         the left ramp back (110 iterations): IPOPT's constraint and Jacobian evaluations 1.96 -> 0.43 s, with the
         objective from :attr:`node_objective` (3.0 -> 0.03 s) the solve 18.4 -> 10.7 s, the same iterates and
-        objective to the last bit (the constraints' library compiles in about 2 s).  ``-O1`` because the Hessian's 383k instructions take minutes at
-        ``-O2`` (about 1 min at ``-O1``, once per machine), while ``-O0`` gains nothing over CasADi's interpreter."""
+        objective to the last bit (the constraints' library compiles in about 2 s).  ``-O1`` because the Hessian's
+        383k instructions take minutes at ``-O2`` (about 1 min at ``-O1``, once per machine), while ``-O0`` gains
+        nothing over CasADi's interpreter."""
         if compile is None:
             compile = None if AUTO_COMPILE else False
         key = (dataclasses.astuple(weights), bool(hessian), compile)
-        if key not in self._derivatives:
+        if key not in self._compiled:
             funs = self.compiled_function_list(weights, hessian)
             pending = False
             if compile is not False:
@@ -209,8 +211,8 @@ class _NodePhysics:
             found = NodeFunctions(funs[0], funs[1], funs[2] if hessian else None)
             if pending:
                 return found
-            self._derivatives[key] = found
-        return self._derivatives[key]
+            self._compiled[key] = found
+        return self._compiled[key]
 
     def compiled_function_list(self, weights: TrajOptWeights, hessian: bool = True) -> list:
         """The per-node functions :meth:`compiled` compiles (for :class:`~posturemap.infra.codegen.BackgroundCompile`)."""

@@ -187,9 +187,10 @@ def test_a_running_compiler_takes_a_local_worker_slot():
         def running(self):
             return self.n
 
-    assert rs.solve_slots(None, 2) == 2 and rs.solve_slots(Job(0), 2) == 2
-    assert rs.solve_slots(Job(1), 2) == 1 and rs.solve_slots(Job(3), 2) == 0
-    assert rs.solve_slots(Job(0), 0) == 1                         # never none once no compiler runs
+    assert rs.solve_slots(None, 2, cores=2) == 2 and rs.solve_slots(Job(0), 2, cores=2) == 2
+    assert rs.solve_slots(Job(1), 2, cores=2) == 1 and rs.solve_slots(Job(3), 2, cores=2) == 0
+    assert rs.solve_slots(Job(3), 8, cores=8) == 5 and rs.solve_slots(Job(3), 1, cores=8) == 1
+    assert rs.solve_slots(Job(0), 0, cores=2) == 1                # never none once no compiler runs
     assert rs.solve_slots(Job(3), None) > 100                     # a cluster's workers are not this machine's
 
 
