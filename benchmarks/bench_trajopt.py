@@ -56,7 +56,7 @@ def main(argv=None):
     ap.add_argument("--max-iter", type=int, default=None, help="IPOPT iterations (default 1000; --quick: 100)")
     ap.add_argument("--mesh-check", action="store_true", help="also time the halved-mesh solve, cold and warm")
     ap.add_argument("--no-compiled", action="store_true",
-                    help="skip the compiled-vs-interpreted comparison of the per-node derivatives")
+                    help="skip the compiled-vs-interpreted comparison of the per-node functions")
     _rounds.add_arguments(ap)
     a = ap.parse_args(argv)
     intervals = a.intervals or (6 if a.quick else 40)
@@ -113,8 +113,9 @@ def main(argv=None):
             report.add(res.compare("exact", "limited-memory", f"{what}: exact Hessian vs L-BFGS", note=note))
     if not a.no_compiled:
         t = time.perf_counter()
-        to.node_physics(problem).derivatives(problem.weights, compile=True)      # compiled once, before the rounds
-        print(f"compiling the per-node Jacobian and Hessian (-O1, cached by hash): {time.perf_counter() - t:.1f} s")
+        to.node_physics(problem).compiled(problem.weights, compile=True)      # compiled once, before the rounds
+        print(f"compiling the per-node constraints, Jacobian and Hessian (-O1, cached by hash): "
+              f"{time.perf_counter() - t:.1f} s")
         before = {**opts, "mumps_pivot_order": 7}          # MUMPS's automatic ordering, the default until 0.3
         settings = {"compiled, METIS": (True, opts), "interpreted, METIS": (False, opts),
                     "interpreted, MUMPS auto (before)": (False, before)}
@@ -130,7 +131,7 @@ def main(argv=None):
             print(json.dumps(rows[-1]))
         v = comp.values
         report.add(comp.compare("compiled, METIS", "interpreted, METIS",
-                                f"{what}: per-node derivatives compiled vs interpreted",
+                                f"{what}: per-node functions compiled vs interpreted",
                                 note=f"iterations {v['compiled, METIS'].iterations} / "
                                      f"{v['interpreted, METIS'].iterations}; objectives differ by "
                                      f"{abs(v['compiled, METIS'].objective - v['interpreted, METIS'].objective):.1e}"))
