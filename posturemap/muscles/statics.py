@@ -224,6 +224,40 @@ class StaticProblem:
                 return ref
         return out
 
+    def least_largest_reserve(self, z, joints=None) -> dict:
+        """The least possible largest |reserve| over ``joints`` (default: every joint but the trunk's,
+        :data:`UPPER_LIMB_CARRIED`) at posture ``z``, whatever the activations and ground wrenches the QP allows
+        (its equilibrium rows, wrench cones, caps and activation bounds), the other joints' reserves free: a linear
+        programme (SciPy's HiGHS).  It says how far a posture the QP flags is from holdable: the QP weighs every
+        reserve alike, so it may load a leg joint to spare the trunk.  ``bound_Nm`` <= ``reserve_threshold``: some
+        activation pattern holds the posture with the lower limbs."""
+        from scipy.optimize import linprog
+        names = self.model.joint_names
+        joints = tuple(j for j in names if j not in UPPER_LIMB_CARRIED) if joints is None else tuple(joints)
+        unknown = sorted(set(joints) - set(names))
+        if unknown or not joints:
+            raise ValueError(f"unknown or no joints {unknown or joints}; the model's: {', '.join(names)}")
+        M, _, _, A, lo, hi = self._qp(np.asarray(z, dtype=float))
+        rows = np.array([j in joints for j in names])
+        Kj, rj = (M["Kj"] @ self._T)[rows], M["rj"][rows]          # reserves tau = rj - Kj x on those rows
+        nx, ones = self.nx, np.ones((int(rows.sum()), 1))
+        eq = np.isclose(lo, hi)
+        up, down = np.isfinite(hi) & ~eq, np.isfinite(lo) & ~eq
+
+        def pad(B):                                                # rows without t (the bound variable)
+            return np.hstack([B, np.zeros((len(B), 1))])
+        r = linprog(np.r_[np.zeros(nx), 1.0],
+                    A_ub=np.vstack([np.hstack([-Kj, -ones]), np.hstack([Kj, -ones]), pad(A[up]), pad(-A[down])]),
+                    b_ub=np.concatenate([-rj, rj, hi[up], -lo[down]]), A_eq=pad(A[eq]), b_eq=lo[eq],
+                    bounds=[(None, None)] * nx + [(0, None)], method="highs")
+        if not r.success:
+            return {"solved": False, "status": str(r.message), "bound_Nm": None, "joints": list(joints)}
+        x = r.x[:nx]
+        tau = rj - Kj @ x
+        return {"solved": True, "status": str(r.message), "bound_Nm": float(r.x[-1]), "joints": list(joints),
+                "reserves_Nm": dict(zip(joints, tau.tolist())),
+                "holdable": bool(r.x[-1] <= self.settings.reserve_threshold)}
+
     def _report(self, z, y, status, M, elapsed, polished=False, iterations=-1, x=None) -> dict:
         nm, W = self.nm, self.weight
         raw = y[:nm]

@@ -166,3 +166,22 @@ def test_channels_driving_none_of_the_muscles_are_refused(human, muscles):
     from posturemap.muscles.activation_map import ChannelCoupling
     with pytest.raises(ValueError, match="no channel"):
         StaticProblem(human, muscles, channels=ChannelCoupling((("X", (("soleus_r", 1.0),)),)))
+
+
+def test_the_least_largest_reserve_bounds_what_any_activation_needs(human, muscles, postures):
+    """The LP's bound is never above the QP's largest lower-limb reserve, its reserves are what it says, zero where
+    the muscles hold the posture, and it flags what weak muscles cannot hold whatever their activations."""
+    from posturemap.muscles.statics import UPPER_LIMB_CARRIED
+    legs = [j for j in human.joint_names if j not in UPPER_LIMB_CARRIED]
+    for strength, z in ((0.3, postures[0]), (0.05, postures[3])):
+        pb = StaticProblem(human, MuscleSet(human, strength_scale=strength, names=SEED002_MUSCLES))
+        qp, lp = pb.solve(z), pb.least_largest_reserve(z)
+        assert lp["solved"] and lp["joints"] == legs
+        qp_largest = max(abs(qp["reserves_Nm"][j]) for j in legs)
+        assert lp["bound_Nm"] <= qp_largest + 1e-6
+        assert max(abs(v) for v in lp["reserves_Nm"].values()) <= lp["bound_Nm"] + 1e-6
+    assert pb.least_largest_reserve(z)["bound_Nm"] > pb.settings.reserve_threshold      # strength 0.05, far forward
+    held = StaticProblem(human, muscles).least_largest_reserve(postures[0])
+    assert held["holdable"] and held["bound_Nm"] < 1e-6
+    with pytest.raises(ValueError, match="unknown"):
+        StaticProblem(human, muscles).least_largest_reserve(postures[0], joints=["elbow"])
