@@ -46,8 +46,14 @@ def remove_write_leftovers(folder: str | Path) -> list[Path]:
     """Delete what atomic writes killed mid-way (SIGKILL, power cut) left under ``folder``: the temporaries
     ``.<name>.<random>.tmp`` that never became their target.  Call it only while holding the folder's lock
     (:func:`posturemap.infra.locks.folder_lock` does, on taking it), when no write of ours is under way there."""
+    folder = Path(folder)
+    # a subfolder with a .lock of its own is another lock's domain (a results root holds subject folders that
+    # another run may be writing into): leave its temporaries to that lock's holder
+    others = [p.parent for p in folder.rglob(".lock") if p.parent != folder]
     gone = []
-    for f in Path(folder).rglob(f".*{WRITE_SUFFIX}"):
+    for f in folder.rglob(f".*{WRITE_SUFFIX}"):
+        if any(o in f.parents for o in others):
+            continue
         if f.is_file() and f.name.count(".") >= 3:
             try:
                 f.unlink()
@@ -57,11 +63,33 @@ def remove_write_leftovers(folder: str | Path) -> list[Path]:
     return gone
 
 
+def _current_umask() -> int:
+    # os.umask can only be read by setting it; restore at once (called before any worker thread writes)
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _current_umask()
+
+
+def apply_umask(fd: int) -> None:
+    """Give a file made by :func:`tempfile.mkstemp` (mode 600) the mode an ordinary ``open`` would give it
+    (0o666 less the user's umask), so results are as readable as the user's other files."""
+    os.fchmod(fd, 0o666 & ~_UMASK)
+
+
+def apply_umask_path(path: str | Path) -> None:
+    """:func:`apply_umask` for a file named by its path."""
+    os.chmod(path, 0o666 & ~_UMASK)
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=WRITE_SUFFIX, dir=path.parent)
     try:
+        apply_umask(fd)
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()

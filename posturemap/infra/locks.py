@@ -6,7 +6,8 @@ says so once (``waiting for ... held by pid N``, on the ``posturemap`` logger) a
 ``timeout`` seconds (default :data:`DEFAULT_TIMEOUT_S`, ``posturemap --lock-timeout``) it gives up with
 :class:`LockError` naming the folder and the holder. The lock is re-entrant within a process (a stage
 inside ``reproduce`` takes the lock ``reproduce`` already holds) and is released by the kernel when the
-holder exits, however it exits: a stale ``.lock`` file never blocks a later run.
+holder exits, however it exits: a stale ``.lock`` file never blocks a later run. A run that ends, normally or
+by an exception, removes its ``.lock`` file.
 """
 from __future__ import annotations
 
@@ -92,23 +93,33 @@ def folder_lock(folder: str | Path, timeout: float | None = None):
                 entry[1] -= 1
         return
     timeout = DEFAULT_TIMEOUT_S if timeout is None else timeout
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    deadline = time.monotonic() + timeout
+    said = False
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            holder = _holder(path)
+            if time.monotonic() >= deadline:
+                raise LockError(f"results folder {folder} is in use by {holder} (lock {path}); waited "
+                                f"{timeout:g} s: let that run finish, or give --lock-timeout") from None
+            if not said:
+                log.warning("waiting up to %g s for results folder %s, in use by %s", timeout, folder, holder)
+                said = True
+            time.sleep(_POLL_S)
+            continue
+        # the holder before us unlinks the file on release: a lock on an unlinked inode guards nothing, so
+        # take it only if the path still names the file we locked
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
     try:
-        deadline = time.monotonic() + timeout
-        said = False
-        while True:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                break
-            except BlockingIOError:
-                holder = _holder(path)
-                if time.monotonic() >= deadline:
-                    raise LockError(f"results folder {folder} is in use by {holder} (lock {path}); waited "
-                                    f"{timeout:g} s: let that run finish, or give --lock-timeout") from None
-                if not said:
-                    log.warning("waiting up to %g s for results folder %s, in use by %s", timeout, folder, holder)
-                    said = True
-                time.sleep(_POLL_S)
         os.ftruncate(fd, 0)
         os.write(fd, f"pid {os.getpid()}\n".encode())
         # a run killed mid-write (we hold the lock now: none of ours is writing here) left temporaries behind
@@ -129,6 +140,8 @@ def folder_lock(folder: str | Path, timeout: float | None = None):
             if release:
                 del _held[path]
         if release:
+            # unlink while still holding the flock (a waiter re-checks the inode), then close to release it:
+            # a finished or failed run leaves no .lock behind; one killed by SIGKILL leaves a file no one holds
             with contextlib.suppress(OSError):
-                os.ftruncate(fd, 0)
-            os.close(fd)        # closing the descriptor releases the flock
+                os.unlink(path)
+            os.close(fd)

@@ -38,6 +38,7 @@ with warnings.catch_warnings():     # meshcat 0.3.2 imports the deprecated zmq.e
     from meshcat.animation import Animation
     from pinocchio.visualize import MeshcatVisualizer
 
+from ..infra.artifacts import apply_umask_path
 from .meshcat_server import LOOPBACK
 from .standing import StandingModel
 
@@ -259,7 +260,7 @@ def write_static_html(path, model: StandingModel, postures, **options) -> Path:
             f.write(page)
             f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
+        apply_umask_path(tmp)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):

@@ -81,8 +81,9 @@ def reproduce(cfg: dict, stage_cfg: PostureStageConfig, *, scheduler=None, worke
               seed000: bool = True, html: bool = True) -> dict:
     """Every stage and study in order; returns the posture stages' summary plus ``written`` and ``total_s``.
 
-    Holds the subject folder's lock throughout (each stage takes the folders it writes as well)."""
-    with locked(stage_dir(cfg["study"]["results"], stage_cfg.spec)):
+    Holds the results root's lock (``manifest.json``, the report and ``comparisons/`` are the whole root's) and
+    the subject folder's throughout (each stage takes the folders it writes as well)."""
+    with locked(Path(cfg["study"]["results"])), locked(stage_dir(cfg["study"]["results"], stage_cfg.spec)):
         return _reproduce(cfg, stage_cfg, scheduler, workers, progress, seed000, html)
 
 

@@ -10,7 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from posturemap.infra.artifacts import atomic_write_json, read_json  # noqa: E402
+from posturemap.infra.artifacts import WRITE_SUFFIX, apply_umask, atomic_write_json, read_json  # noqa: E402
 
 PRETTY = {
     "hip_flexion": "Hip flex", "hip_adduction": "Hip add", "hip_rotation": "Hip rot (int)",
@@ -61,9 +61,11 @@ def comparison_path(results, name: str) -> Path:
 
 def savefig(fig, path):
     path = str(path)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=os.path.dirname(path) or ".")
+    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=WRITE_SUFFIX,
+                               dir=os.path.dirname(path) or ".")
+    apply_umask(fd)
     os.close(fd)
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
     os.replace(tmp, path)
     plt.close(fig)
 

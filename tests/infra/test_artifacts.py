@@ -86,3 +86,11 @@ def test_remove_write_leftovers_takes_only_atomic_write_temporaries(tmp_path):
     (tmp_path / "b.tmp").write_text("mine")
     assert [p.name for p in remove_write_leftovers(tmp_path)] == [".a.json.x1y2z3.tmp"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json", "b.tmp"]
+
+
+def test_atomic_writes_follow_the_users_umask(tmp_path):
+    import os
+    from posturemap.infra import artifacts
+    p = artifacts.atomic_write_text(tmp_path / "a.txt", "x")
+    assert (os.stat(p).st_mode & 0o777) == 0o666 & ~artifacts._UMASK
+    assert (os.stat(p).st_mode & 0o777) != 0o600 or artifacts._UMASK == 0o177

@@ -72,3 +72,55 @@ def test_taking_the_lock_removes_what_a_killed_write_left(tmp_path):
     with folder_lock(tmp_path):
         assert not leftover.exists()
     assert all(f.exists() for f in kept)
+
+
+FAIL_INSIDE = textwrap.dedent("""
+    import sys
+    from posturemap.infra.locks import folder_lock
+    with folder_lock(sys.argv[1]):
+        raise SystemExit(3)
+""")
+
+
+def test_a_run_removes_its_lock_file_whether_it_succeeds_or_fails(tmp_path):
+    with folder_lock(tmp_path / "ok", timeout=0):
+        assert (tmp_path / "ok" / ".lock").exists()
+    assert not (tmp_path / "ok" / ".lock").exists()
+    with pytest.raises(RuntimeError):
+        with folder_lock(tmp_path / "bad", timeout=0):
+            raise RuntimeError("stage failed")
+    assert not (tmp_path / "bad" / ".lock").exists()
+    rc = subprocess.run([sys.executable, "-c", FAIL_INSIDE, str(tmp_path / "proc")]).returncode
+    assert rc == 3 and not (tmp_path / "proc" / ".lock").exists()
+
+
+def test_a_waiter_never_holds_a_lock_on_an_unlinked_file(tmp_path):
+    # the holder unlinks .lock on release; the waiter must lock the file the path names, so a third run that
+    # creates a new .lock cannot hold the folder at the same time
+    proc = _holder(tmp_path, 1.0)
+    try:
+        with folder_lock(tmp_path, timeout=20) as path:
+            assert path.exists()
+            third = subprocess.run([sys.executable, "-c", HOLD.replace("folder_lock(sys.argv[1])",
+                                                                       "folder_lock(sys.argv[1], timeout=0)"),
+                                    str(tmp_path), "0"], capture_output=True, text=True)
+            assert third.returncode != 0 and "LockError" in third.stderr
+    finally:
+        proc.wait()
+
+
+def test_leftover_temporaries_under_another_lock_are_not_touched(tmp_path):
+    sub = tmp_path / "subject"
+    sub.mkdir()
+    proc = _holder(sub, 30)
+    try:
+        theirs = sub / ".statics.json.abc123.tmp"
+        theirs.write_text("being written by the run holding the subject folder")
+        ours = tmp_path / ".manifest.json.xyz789.tmp"
+        ours.write_text("left by a killed run")
+        with folder_lock(tmp_path, timeout=0):
+            pass
+        assert theirs.exists() and not ours.exists()
+    finally:
+        proc.kill()
+        proc.wait()
