@@ -25,7 +25,7 @@ from .infra.artifacts import is_bare_name, require_model
 from .infra.errors import PosturemapError
 from .model.viewer import PostureViewer, write_static_html
 from .pipeline.folders import locked
-from .pipeline.report import write_report
+from .pipeline.report import run_summary, write_report
 from .pipeline.reproduce import STUDIES, STUDIES_000, STUDIES_TRAJOPT, reproduce, run_trajopt
 from .pipeline.settings import ConfigError, load_config
 from .pipeline.stages import (PostureStageConfig, run_export_stage, run_posture_stages, run_seed000_stages,
@@ -183,7 +183,10 @@ def cmd_reproduce(args):
     kw = _run_kwargs(args, cfg)
     res = reproduce(cfg, _stage_cfg(args, cfg), scheduler=kw["scheduler"], workers=kw["workers"],
                     progress=kw["progress"], seed000=not args.seed002_only, html=not args.no_html)
-    print(json.dumps(res, indent=1))
+    if args.json:
+        print(json.dumps(res, indent=1))
+    else:
+        print(run_summary(Path(cfg["study"]["results"]), res["total_s"]))
 
 
 def cmd_simulate(args, only_gains=False):
@@ -345,6 +348,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-html", action="store_true", help="skip the meshcat HTML page")
     p.add_argument("--seed002-only", action="store_true", help="skip seed 000's CoM-acceleration feedback stages")
     p.add_argument("--no-trajopt", action="store_true", help="skip the trajectory-optimisation lower bound")
+    p.add_argument("--json", action="store_true",
+                   help="print the run's summary as JSON (files written, posture-stage summary) instead of the "
+                        "few lines naming the report and the headline numbers")
     _trajopt_opts(p)
     p.set_defaults(func=cmd_reproduce)
     return ap

@@ -11,7 +11,7 @@ from posturemap.cli import main
 
 
 def test_reproduce_quick_writes_figures_and_maps(tmp_path, capsys):
-    assert main(["-q", "reproduce", "--quick", "--results", str(tmp_path), "--workers", "2"]) == 0
+    assert main(["-q", "reproduce", "--quick", "--json", "--results", str(tmp_path), "--workers", "2"]) == 0
     out = json.loads(capsys.readouterr().out)
     audu, nataraj, comparisons = tmp_path / "audu2014", tmp_path / "nataraj2012", tmp_path / "comparisons"
     for name in ("figures/fig1_grid.png", "figures/fig1_grid.csv", "figures/fig1_grid.caption.json",
@@ -50,7 +50,7 @@ def test_reproduce_quick_writes_figures_and_maps(tmp_path, capsys):
     assert 0 < fw["bound"]["mean_effort_N"] < bound["controller_efforts_N"]["ul_alone"]["forward"]
     assert out["grid_summary"]["n_feasible"] > 0
     # a rerun with nothing changed reuses the grid
-    assert main(["-q", "reproduce", "--quick", "--results", str(tmp_path), "--no-html"]) == 0
+    assert main(["-q", "reproduce", "--quick", "--json", "--results", str(tmp_path), "--no-html"]) == 0
     again = json.loads(capsys.readouterr().out)
     assert again["grid_summary"] == out["grid_summary"]
     assert json.loads((sub / "lower_bound.json").read_text())["key"] == bound["key"]     # the stage was reused

@@ -14,6 +14,7 @@ depend on it.  Used by
 from __future__ import annotations
 
 import concurrent.futures as cf
+import os
 import sys
 import threading
 import time
@@ -49,7 +50,16 @@ class Bar:
         self._closed = False
         self._tqdm = None
         if self.on and self._is_tty():
-            self._tqdm = tqdm(total=total, desc=label, unit=unit, file=self.stream, dynamic_ncols=True, leave=True)
+            # a terminal that reports a 0 x 0 size (a pseudo-terminal without a window size: `script`, some CI
+            # runners) makes tqdm treat every bar as below the screen's last row and draw nothing: give it a size
+            width = {"dynamic_ncols": True} if self._columns() > 0 else {"ncols": 100, "nrows": 24}
+            self._tqdm = tqdm(total=total, desc=label, unit=unit, file=self.stream, leave=True, **width)
+
+    def _columns(self) -> int:
+        try:
+            return os.get_terminal_size(self.stream.fileno()).columns
+        except (AttributeError, ValueError, OSError):
+            return 0
 
     def _is_tty(self) -> bool:
         try:

@@ -256,9 +256,11 @@ def gait2392_side(our_lengths: dict, muscles, coordinates: dict, postures: list[
 
 
 def opensim_available(python=None) -> tuple[bool, str]:
-    """(whether ``import opensim`` works in a fresh interpreter, its error message)."""
+    """(whether ``import opensim`` works in a fresh interpreter, the last line of its error: one line, never a
+    traceback, since it goes into the results)."""
     proc = subprocess.run([python or sys.executable, "-c", "import opensim"], capture_output=True, text=True)
-    return proc.returncode == 0, proc.stderr.strip()[-300:]
+    lines = [ln.strip() for ln in proc.stderr.splitlines() if ln.strip()]
+    return proc.returncode == 0, (lines[-1][-300:] if lines else f"exit status {proc.returncode}")
 
 
 # --- comparison -------------------------------------------------------------------------------

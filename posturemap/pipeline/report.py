@@ -175,3 +175,28 @@ def write_report(results: Path, manifest_path: Path | None = None, order=(), fol
     manifest = read_json(manifest_path) if manifest_path and Path(manifest_path).exists() else None
     atomic_write_text(results / "REPORT.html", render_html(results, sections, manifest))
     return atomic_write_text(results / "REPORT.md", render_markdown(sections, manifest))
+
+
+# the paper-vs-ours rows `posturemap reproduce` prints when it ends: (study, start of the row's item)
+HEADLINE_ROWS = (
+    ("fig6_10_posture_shifts", "Figs. 6-10: change in mean UL effort, posture follower vs baseline"),
+    ("fig6_10_posture_shifts", "Figs. 6-10: change in mean UL effort, posture follower vs UL alone"),
+    ("fig8_9_evaluation", "Figs. 8-9: mean reduction of UE loading, feedback vs constant"),
+)
+
+
+def run_summary(results: Path, total_s: float) -> str:
+    """A few lines for the console at the end of ``reproduce``: the report to open, the headline paper-vs-ours
+    rows (:data:`HEADLINE_ROWS`, those the run wrote) and the run's wall time (s)."""
+    results = Path(results)
+    lines = [f"posturemap reproduce: done in {total_s / 60:.1f} min",
+             f"  report: {(results / 'REPORT.html').resolve()}  (and REPORT.md beside it)"]
+    for study, start in HEADLINE_ROWS:
+        path = results / "comparisons" / f"{study}.json"
+        if not path.exists():
+            continue
+        rows = read_json(path)
+        for row in rows.get("rows", []) if isinstance(rows, dict) else rows:
+            if isinstance(row, dict) and str(row.get("item", "")).startswith(start):
+                lines.append(f"  {row['item']}: ours {row['ours']}, paper {row['paper']}")
+    return "\n".join(lines)

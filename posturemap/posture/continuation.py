@@ -45,6 +45,7 @@ import numpy as np
 from .grid_points import (GridSettings, ModelSpec, base_record, context, posture_fields, solve_point, status_counts,
                           sweep_solver)
 from ..infra.artifacts import atomic_write_json, read_json, to_json_line
+from ..infra import progress
 from ..infra.executors import make_executor
 
 Index = tuple[int, int]
@@ -136,10 +137,9 @@ def run_sweep(spec: ModelSpec, settings: GridSettings, ap, ml, order, log_path: 
     Returns (records by index, points solved in this call)."""
     done = _read_log(log_path)
     solved = 0
+    todo = [(point, parent) for point, parent in order if point not in done]
     with open(log_path, "a") as log:
-        for point, parent in order:
-            if point in done:
-                continue
+        for point, parent in progress.track(todo, "posture grid (continuation)", unit="point"):
             offset = (float(ap[point[0]]), float(ml[point[1]]))
             rec = sweep_point(spec, settings, point, offset, _warm_source(point, parent, done))
             log.write(to_json_line(rec) + "\n")

@@ -1,11 +1,11 @@
-"""Issue 14 item 3: our 20 musculotendon units against OpenSim's own gait2392, scaled to our subject.
+"""Our 20 musculotendon units against OpenSim's own gait2392, scaled to our subject.
 
 Postures: the neutral stance (posture solver) and 12 feasible points of ``<subject>/postures.json``
 spread over AP and ML (solved here around the neutral if the grid is missing or too small).
 Writes ``gait2392_geometry.csv`` (one row per muscle and quantity), ``gait2392_geometry.md``
 (the table, pass/fail against lengths within 10 %, moment arms within 15 % or 3 mm) and
 ``gait2392_force_length.csv`` (active force-length multipliers at the neutral fibre lengths).
-Needs ``opensim`` (run in a child process); see :mod:`posturemap.muscles.gait2392_check`.
+Needs ``opensim`` (a dependency of the default install; run in a child process); see :mod:`posturemap.muscles.gait2392_check`.
 """
 
 from pathlib import Path
@@ -133,7 +133,8 @@ def main(results: Path, subject_dir: Path) -> list[Path]:
         reason = why if not ok else f"{gc.osim_path()} not found"
         return [atomic_write_text(table_path(results, Path(subject_dir).name, "gait2392_geometry.md"),
                                   "# Muscle geometry against OpenSim's gait2392\n\nNot run: " + reason +
-                                  " (install the test extras, `pip install .[test]`, and provide the model).\n")]
+                                  " (OpenSim comes with the default install, `pip install .`; set "
+                                  f"${gc.GAIT2392_OSIM_ENV} to the gait2392 model if it is elsewhere).\n")]
     model = human_model(Path(subject_dir).name)
     postures, notes = _postures(model, subject_dir)
     cmp = gc.compare(model, postures)

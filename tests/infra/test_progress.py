@@ -1,6 +1,11 @@
 """Console progress: a tqdm bar on a terminal, a line per tenth otherwise, nothing when off; it only counts."""
 
 import io
+import re
+import shlex
+import shutil
+import subprocess
+import sys
 
 import pytest
 
@@ -73,3 +78,17 @@ def test_executor_counts_every_task(on, capsys, workers):
 def test_track_yields_the_same_items(on, capsys):
     assert list(progress.track(iter("abc"), "letters", total=3)) == ["a", "b", "c"]
     assert "letters: 100% 3/3" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(shutil.which("script") is None, reason="util-linux `script` (a pseudo-terminal) not installed")
+def test_a_stage_draws_a_live_bar_on_a_terminal(tmp_path):
+    # `script` gives the command a pseudo-terminal with no window size (0 x 0), as a CI runner's may be:
+    # tqdm draws nothing there unless it is given a size (posturemap.infra.progress.Bar)
+    cmd = (f"{shlex.quote(sys.executable)} -m posturemap.cli grid --results {shlex.quote(str(tmp_path / 'r'))} "
+           "--ap 0 0.04 --ml 0 0.04 --step 0.02 --workers 1")
+    out = subprocess.run(["script", "-qfec", cmd, "/dev/null"], capture_output=True, text=True, timeout=300,
+                         cwd=tmp_path)
+    assert out.returncode == 0, out.stdout[-2000:]
+    bars = re.findall(r"posture grid \(continuation\): +([0-9]+)%\|", out.stdout)
+    assert bars and bars[-1] == "100", out.stdout[-2000:]
+    assert re.search(r"\d+/9 \[[0-9:]+<[0-9:?]+", out.stdout)          # count and time left, tqdm's format
