@@ -50,8 +50,11 @@ def git_commit(folder: Path) -> str:
     try:
         res = subprocess.run(["git", "rev-parse", "HEAD"], cwd=folder, capture_output=True, text=True, timeout=10)
         commit = res.stdout.strip() if res.returncode == 0 else "unknown (not a git checkout)"
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=folder,
-                               capture_output=True, text=True, timeout=10).stdout.strip()
+        # the source's state, not the results': a run rewrites committed files under results/ before the
+        # manifest is written, which says nothing about the code that made them
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                ":(exclude)results"], cwd=folder, capture_output=True, text=True,
+                               timeout=10).stdout.strip()
         return commit + (" (with uncommitted changes)" if dirty and res.returncode == 0 else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown (git not available)"

@@ -80,3 +80,20 @@ def test_the_run_line_names_what_the_results_cost_from_the_ledger():
     assert "total 0.5 s (audu2014/gain_search 0.1 s)" in line
     assert "cost to compute" in line and "155 s (audu2014/gain_search 155 s)" in line and "export" not in line.split("cost")[1]
     assert "ledger" not in run_summary({**manifest, "stage_compute_s": {}})
+
+
+def test_git_commit_ignores_rewritten_results_but_not_changed_code(tmp_path):
+    import subprocess
+    from posturemap.pipeline.report import git_commit
+    run = lambda *a: subprocess.run(["git", *a], cwd=tmp_path, check=True, capture_output=True)
+    run("init", "-q")
+    (tmp_path / "results").mkdir()
+    (tmp_path / "results" / "statics.json").write_text("{}")
+    (tmp_path / "code.py").write_text("x = 1\n")
+    run("add", "-A")
+    run("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "c")
+    assert not git_commit(tmp_path).endswith("(with uncommitted changes)")
+    (tmp_path / "results" / "statics.json").write_text('{"rewritten": true}')     # what a run does
+    assert not git_commit(tmp_path).endswith("(with uncommitted changes)")
+    (tmp_path / "code.py").write_text("x = 2\n")
+    assert git_commit(tmp_path).endswith("(with uncommitted changes)")
