@@ -25,7 +25,7 @@ from .infra.artifacts import is_bare_name, require_model
 from .infra.errors import PosturemapError
 from .model.viewer import PostureViewer, write_static_html
 from .pipeline.folders import locked
-from .pipeline.report import run_summary, write_report
+from .pipeline.report import console_summary, write_report
 from .pipeline.reproduce import STUDIES, STUDIES_000, STUDIES_TRAJOPT, reproduce, run_trajopt
 from .pipeline.settings import ConfigError, load_config
 from .pipeline.stages import (PostureStageConfig, run_export_stage, run_posture_stages, run_seed000_stages,
@@ -186,7 +186,7 @@ def cmd_reproduce(args):
     if args.json:
         print(json.dumps(res, indent=1))
     else:
-        print(run_summary(Path(cfg["study"]["results"]), res["total_s"]))
+        print(console_summary(Path(cfg["study"]["results"]), res["total_s"]))
 
 
 def cmd_simulate(args, only_gains=False):

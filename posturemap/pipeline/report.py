@@ -188,7 +188,7 @@ HEADLINE_ROWS = (
 )
 
 
-def run_summary(results: Path, total_s: float) -> str:
+def console_summary(results: Path, total_s: float) -> str:
     """A few lines for the console at the end of ``reproduce``: the report to open, the headline paper-vs-ours
     rows (:data:`HEADLINE_ROWS`, those the run wrote) and the run's wall time (s)."""
     results = Path(results)

@@ -97,3 +97,16 @@ def test_git_commit_ignores_rewritten_results_but_not_changed_code(tmp_path):
     assert not git_commit(tmp_path).endswith("(with uncommitted changes)")
     (tmp_path / "code.py").write_text("x = 2\n")
     assert git_commit(tmp_path).endswith("(with uncommitted changes)")
+
+
+def test_console_summary_names_the_report_and_the_headline_rows(tmp_path):
+    import json
+    from posturemap.pipeline.report import console_summary
+    (tmp_path / "comparisons").mkdir()
+    (tmp_path / "comparisons" / "fig6_10_posture_shifts.json").write_text(json.dumps({"rows": [
+        {"item": "Figs. 6-10: change in mean UL effort, posture follower vs baseline (mean of 5 shifts)",
+         "paper": "-34 %", "ours": "+12 %"}, {"item": "something else", "paper": "1", "ours": "2"}]}))
+    text = console_summary(tmp_path, 125.0)
+    assert "2.1 min" in text and str((tmp_path / "REPORT.html").resolve()) in text
+    assert "posture follower vs baseline (mean of 5 shifts): ours +12 %, paper -34 %" in text
+    assert "something else" not in text and len(text.splitlines()) == 3
