@@ -118,6 +118,13 @@ class MapGrid:
     time: float
     step: float = SEED_STEP
     tolerance: float = SEED_TOLERANCE
+    # (K,) bool: within the tolerance of the reachable set (exact geometry) but the QP solver found no W there;
+    # left out of the feasible targets and counted in map_summary (None: not recorded)
+    solver_failures: np.ndarray | None = None
+
+    @property
+    def n_solver_failures(self) -> int:
+        return 0 if self.solver_failures is None else int(self.solver_failures.sum())
 
     @property
     def n_feasible(self) -> int:
@@ -152,7 +159,7 @@ class _OSQPRunner:
     (results namespace, derivative cache) and gives identical iterates.
     """
 
-    def __init__(self, problem: AccelMapProblem, eps: float, polish: bool, max_iter: int):
+    def __init__(self, problem: AccelMapProblem, eps: float, polish: bool, max_iter: int, eps_inf: float = 1e-6):
         n = problem.n
         P = sp.csc_matrix(2.0 * sp.eye(n))
         A = sp.csc_matrix(np.vstack([problem.A, np.eye(n)]))
@@ -160,7 +167,7 @@ class _OSQPRunner:
         self.hi = np.r_[0.0, 0.0, np.ones(n)]
         self.osqp = osqp.OSQP()
         self.osqp.setup(P, np.zeros(n), A, self.lo, self.hi, verbose=False, eps_abs=eps, eps_rel=eps,
-                        eps_prim_inf=1e-6, eps_dual_inf=1e-6, polishing=polish, warm_starting=True,
+                        eps_prim_inf=eps_inf, eps_dual_inf=eps_inf, polishing=polish, warm_starting=True,
                         max_iter=max_iter)
         raw = getattr(self.osqp, "_solver", None)
         self._raw = raw if raw is not None and hasattr(raw, "update_data_vec") and hasattr(raw, "solution") else None
@@ -188,7 +195,16 @@ class _OSQPRunner:
 
 def solve_grid(problem: AccelMapProblem, step: float = SEED_STEP, tolerance: float = SEED_TOLERANCE,
                eps: float = 1e-5, polish: bool = True, max_iter: int = 10000, targets=None) -> MapGrid:
-    """Solve the map QP at every grid target with OSQP (warm-started along the grid)."""
+    """Solve the map QP at every grid target with OSQP (warm-started along the grid).
+
+    Which targets are feasible is decided by geometry, not by the solver: a target is feasible when it lies
+    within ``tolerance`` (max-norm, m/s^2) of the reachable set, i.e. inside the zonotope widened by the
+    tolerance's square (:func:`within_tolerance`).  Left to OSQP (its infeasibility detection and a violation
+    test at the tolerance, both at the solver's accuracy, along a warm-started chain), targets at the
+    tolerance's edge were classified by solver noise: inputs differing by 1e-13 (another CPU's BLAS kernels)
+    flipped 17 of 125,490 targets and with them the network trained on the feasible set.  OSQP gives the
+    stimulation W at the feasible targets; one where it finds none is counted (``solver_failures``), not
+    silently kept or dropped."""
     ap_axis, ml_axis = target_grid(problem, step)
     T = serpentine(ap_axis, ml_axis) if targets is None else np.asarray(targets, float).reshape(-1, 2)
     n, K = problem.n, len(T)
@@ -196,28 +212,46 @@ def solve_grid(problem: AccelMapProblem, step: float = SEED_STEP, tolerance: flo
     W = np.full((K, n), np.nan)
     feas = np.zeros(K, bool)
     relaxed = np.zeros(K, bool)
+    failures = np.zeros(K, bool)
     res = np.full(K, np.nan)
+    reachable = within_tolerance(problem, T, tolerance)
     t0 = time.perf_counter()
     runner = _OSQPRunner(problem, eps, polish, max_iter)
     last = None
+    def relaxed_solve(solver, t, warm, box):
+        ok, x, y = solver.solve(t - box, t + box, warm)
+        if not ok:
+            return False, None, None, np.nan
+        x = np.clip(x, 0.0, 1.0)
+        viol = float(np.max(np.abs(A @ x - t)))
+        return viol <= tolerance * (1 + 1e-3), x, y, viol
+
     for k, t in enumerate(T):
+        if not reachable[k]:
+            continue
         ok, x, y = runner.solve(t, t, last)
         if ok:
             x = np.clip(x, 0.0, 1.0)
             viol = float(np.max(np.abs(A @ x - t)))
             ok = viol <= tolerance
         if not ok:   # the seed's tolerance: accept a constraint violation of up to 10 mm/s^2
-            ok, x, y = runner.solve(t - tolerance, t + tolerance, last)
-            if ok:
-                x = np.clip(x, 0.0, 1.0)
-                viol = float(np.max(np.abs(A @ x - t)))
-                ok = viol <= tolerance * (1 + 1e-3)
-                relaxed[k] = ok
+            ok, x, y, viol = relaxed_solve(runner, t, last, tolerance)
+            if not ok:
+                # the chain's solver carries state from target to target (the last iterate, its adapted step
+                # size rho) and can stall, or stop inaccurate, at a degenerate target: once more on a fresh
+                # solver with more iterations (geometry says this target is feasible), its box a little wider
+                # than the tolerance -- a target at exactly the tolerance's distance leaves a box of exactly
+                # the tolerance a single feasible point, which OSQP may call infeasible
+                ok, x, y, viol = relaxed_solve(_OSQPRunner(problem, eps, polish, 10 * max_iter), t, None,
+                                               tolerance * (1 + 5e-4))
+            relaxed[k] = ok
         if ok:
             W[k], feas[k], res[k] = x, True, viol
             last = (x, y)
+        else:
+            failures[k] = True
     return MapGrid(problem, ap_axis, ml_axis, T, W, feas, res, relaxed, "osqp", time.perf_counter() - t0,
-                   step, tolerance)
+                   step, tolerance, failures)
 
 
 def solve_grid_in_pieces(problem: AccelMapProblem, pieces: int, executor=None, step: float = SEED_STEP,
@@ -239,7 +273,8 @@ def solve_grid_in_pieces(problem: AccelMapProblem, pieces: int, executor=None, s
         grids = [f.result() for f in futures]
     return MapGrid(problem, ap_axis, ml_axis, T, np.vstack([g.W for g in grids]),
                    np.concatenate([g.feasible for g in grids]), np.concatenate([g.residual for g in grids]),
-                   np.concatenate([g.relaxed for g in grids]), "osqp", time.perf_counter() - t0, step, tolerance)
+                   np.concatenate([g.relaxed for g in grids]), "osqp", time.perf_counter() - t0, step, tolerance,
+                   np.concatenate([g.solver_failures for g in grids]))
 
 
 def solve_grid_slsqp(problem: AccelMapProblem, step: float = SEED_STEP, tolerance: float = SEED_TOLERANCE,
@@ -297,6 +332,28 @@ def zonotope_polygon(problem: AccelMapProblem) -> np.ndarray:
     return np.array(pts[:-1])
 
 
+def within_tolerance(problem: AccelMapProblem, targets, tolerance: float) -> np.ndarray:
+    """(K,) bool: is each target (K x 2, m/s^2) within ``tolerance`` (max-norm, m/s^2) of {A W : W in [0, 1]^N}?
+
+    That set widened by the square [-tol, tol]^2 is again a zonotope -- the channels' generators plus
+    (2 tol, 0) and (0, 2 tol), shifted by (-tol, -tol) -- so the test is exact: inside every edge's half-plane
+    of its convex polygon (:func:`zonotope_polygon`), to a rounding allowance of 1e-12 of the set's size."""
+    T = np.asarray(targets, float).reshape(-1, 2)
+    tol = float(tolerance)
+    A = np.hstack([problem.A, [[2.0 * tol, 0.0], [0.0, 2.0 * tol]]]) if tol > 0 else problem.A
+    widened = AccelMapProblem(tuple(problem.names) + (("_tolerance_ap", "_tolerance_ml") if tol > 0 else ()),
+                              A[0], A[1])
+    poly = zonotope_polygon(widened) - tol
+    edges = np.roll(poly, -1, axis=0) - poly
+    keep = np.linalg.norm(edges, axis=1) > 0
+    poly, edges = poly[keep], edges[keep]
+    scale = max(float(np.abs(poly).max()), 1e-300)
+    # cross product of each edge with (target - edge start): >= 0 on the left of a counter-clockwise edge
+    cross = (edges[None, :, 0] * (T[:, None, 1] - poly[None, :, 1])
+             - edges[None, :, 1] * (T[:, None, 0] - poly[None, :, 0]))
+    return np.all(cross >= -1e-12 * scale * np.linalg.norm(edges, axis=1)[None, :], axis=1)
+
+
 def polygon_area(poly) -> float:
     p = np.asarray(poly, float)
     x, y = p[:, 0], p[:, 1]
@@ -341,7 +398,9 @@ def map_summary(grid: MapGrid) -> dict:
     exact = {k: 1e3 * directional_maximum(p, k) for k in DIRECTIONS}
     return {
         "channels": list(p.names), "n_targets": int(len(grid.targets)), "n_feasible": grid.n_feasible,
-        "n_relaxed": int(grid.relaxed.sum()), "solver": grid.solver, "time_s": grid.time,
+        "n_relaxed": int(grid.relaxed.sum()), "n_solver_failures": grid.n_solver_failures,
+        "feasibility": "exact geometry (within the tolerance of the reachable zonotope); W by the solver",
+        "solver": grid.solver, "time_s": grid.time,
         "area_mm2_s4_grid": grid.area_mm2_s4, "area_mm2_s4_exact": 1e6 * zonotope_area(p),
         "directional_maxima_mm_s2_grid": {k: 1e3 * v for k, v in grid.directional_maxima().items()},
         "directional_maxima_mm_s2_exact": exact,

@@ -151,3 +151,28 @@ def test_the_grid_in_pieces_is_the_serpentine_sweep_up_to_its_joins():
             both = grid.feasible
             assert np.max(np.abs(grid.W[both] - one.W[both])) < 1e-4
             assert grid.n_feasible > 50
+
+
+def test_within_tolerance_is_the_lp_distance_test():
+    """The exact geometric test equals the independent LP (distance to the reachable set <= tolerance) on targets
+    spread over and around the set, near its widened boundary included."""
+    from posturemap.feedback.accel_map import within_tolerance
+    p = seed_like_problem(np.random.default_rng(7))
+    rng = np.random.default_rng(8)
+    T = rng.uniform([-0.65, -0.55], [0.27, 0.95], (400, 2))
+    got = within_tolerance(p, T, 0.010)
+    want = np.array([point_in_reachable_set(p, t, tolerance=0.010) for t in T])
+    assert np.array_equal(got, want)
+    assert 0 < got.sum() < len(T)
+    assert np.array_equal(within_tolerance(p, T, 0.0), [point_in_reachable_set(p, t) for t in T])
+
+
+def test_feasibility_does_not_depend_on_rounding_noise_of_the_inputs():
+    """Induced accelerations differing in their last bits (another CPU's BLAS kernels) give the same feasible
+    targets: feasibility is geometry, not the solver's path along its warm starts."""
+    p = seed_like_problem(np.random.default_rng(11))
+    g = solve_grid(p)
+    bumped = AccelMapProblem(p.names, p.a_ap * (1 + 3e-14), p.a_ml * (1 - 2e-14))
+    h = solve_grid(bumped)
+    assert np.array_equal(g.targets, h.targets) and np.array_equal(g.feasible, h.feasible)
+    assert g.n_solver_failures == 0 and map_summary(g)["n_solver_failures"] == 0
