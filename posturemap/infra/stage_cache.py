@@ -12,7 +12,10 @@ the ``posturemap`` logger and recomputed, never used. Every stage uses :func:`ca
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
+import re
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -67,3 +70,32 @@ def cached_stage(path: str | Path, key: str, compute: Callable[[], dict],
         out["key"] = key
         write_summary(path, out)
     return out
+
+
+# keys of a stage summary that record how long it took or when and where it ran, not what it computed
+_PROVENANCE_KEYS = {"checksum", "sha256", "created", "timings_s", "timings", "total_s", "build_time_s"}
+_TIMING = re.compile(r"(^|_)(time|times|wall|elapsed|seconds|duration_wall)(_|$)|_time_s$|^t_solve|solve_time|"
+                     r"real_time_factor|compute_s$|^cost_s$")
+
+
+def _results_only(obj):
+    if isinstance(obj, dict):
+        return {k: _results_only(v) for k, v in obj.items()
+                if k not in _PROVENANCE_KEYS and not _TIMING.search(k)}
+    if isinstance(obj, list):
+        return [_results_only(v) for v in obj]
+    return obj
+
+
+def content_digest(path: str | Path) -> str | None:
+    """Hash of what an upstream stage computed (its verified JSON summary without timings, checksums and
+    dates), for a downstream stage's key; None when the file is missing.
+
+    A downstream key built from the upstream's *key* (the hash of its inputs) trusts that equal inputs give equal
+    results; built from this digest it is reused only while the upstream results it read are unchanged, so a
+    report is never assembled from a reused stage beside a recomputed upstream that came out different."""
+    path = Path(path)
+    if not path.exists():
+        return None
+    text = json.dumps(_results_only(read_verified_json(path)), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()

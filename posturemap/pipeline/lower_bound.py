@@ -46,7 +46,7 @@ from .. import trajopt as to
 from ..control.dynamic_map import DynamicActivationFollower, fit_dynamic_activation_map
 from ..infra.memo import ProcessCache
 from ..infra.artifacts import atomic_write_json, input_hash, read_json, read_verified_json, require_model, to_json, write_verified_json
-from ..infra.stage_cache import reusable, write_summary
+from ..infra.stage_cache import content_digest, reusable, write_summary
 from ..model.standing import human_model
 from ..muscles.activation_map import seed002_muscles
 from ..infra.executors import make_executor
@@ -348,9 +348,10 @@ def _ann_efforts(subject_dir: Path, summary: dict, notes: list) -> tuple[dict, d
 def stage_key(subject_dir: Path, settings: LowerBoundSettings) -> str:
     subject_dir = Path(subject_dir)
     ann = subject_dir / "seed000_posture_shift.json"
+    # the upstream results' content, not their keys: the bound's table compares their efforts
     return input_hash(SCHEMA, SCHEMA_VERSION, dataclasses.asdict(settings), to.SCHEMA_VERSION,
-                      (subject_dir / "postures.json").read_text(), read_json(subject_dir / "protocol_summary.json")["key"],
-                      read_json(ann).get("key") if ann.exists() else None)
+                      (subject_dir / "postures.json").read_text(), content_digest(subject_dir / "protocol_summary.json"),
+                      content_digest(ann))
 
 
 def run_lower_bound_stage(subject_dir, settings: LowerBoundSettings = LowerBoundSettings(), *, scheduler=None,

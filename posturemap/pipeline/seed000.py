@@ -36,7 +36,7 @@ from ..feedback.setup import seed000_context
 from ..infra import progress
 from ..infra.executors import make_executor
 from ..infra.memo import ProcessCache
-from ..infra.stage_cache import cached_stage, reusable, write_summary
+from ..infra.stage_cache import cached_stage, content_digest, reusable, write_summary
 from ..infra.artifacts import input_hash, read_verified_json, write_verified_bytes
 from ..simulation.protocol import CONDITIONS, ProtocolContext, TARGETS, run_one, spec_from_artifacts, tracking_error
 from ..simulation.simulator import Simulator
@@ -194,7 +194,7 @@ def run_posture_shift_feedback_stage(subject_dir, gains: DirectionalGains = SEED
     key = input_hash("posture_shift", 8, GRID_PIECES, dataclasses.asdict(gains),
                      (subject_dir / "joint_angle_map.json").read_text(), (subject_dir / "activation_map.json").read_text(),
                      spec.baseline_activations, ul.to_dict(),
-                     protocol.get("key") if protocol else None)
+                     content_digest(summary_path))     # it reports the protocol's efforts beside its own
     sims = subject_dir / "simulations"
 
     def compute():
