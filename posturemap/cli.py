@@ -26,7 +26,7 @@ from .infra.errors import PosturemapError
 from .model.viewer import PostureViewer, write_static_html
 from .pipeline.folders import locked
 from .pipeline.report import console_summary, write_report
-from .pipeline.reproduce import STUDIES, STUDIES_000, STUDIES_TRAJOPT, reproduce, run_trajopt
+from .pipeline.reproduce import REPORT_ORDER, reproduce, run_trajopt
 from .pipeline.settings import ConfigError, load_config
 from .pipeline.stages import (PostureStageConfig, run_export_stage, run_posture_stages, run_seed000_stages,
                               run_shift_stages, stage_dir)
@@ -242,7 +242,7 @@ def cmd_report(args):
     results = Path(cfg["study"]["results"])
     scfg = _stage_cfg(args, cfg)
     manifest = results / "manifest.json"
-    md = write_report(results, manifest if manifest.exists() else None, order=STUDIES + STUDIES_000 + STUDIES_TRAJOPT,
+    md = write_report(results, manifest if manifest.exists() else None, order=REPORT_ORDER,
                       folders={"002": stage_dir(results, scfg.spec).name, "000": Path(cfg["seed000"]["subject"]).stem})
     print(json.dumps({"written": [str(md), str(md.with_name("REPORT.html"))]}, indent=1))
 
@@ -296,8 +296,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="address the meshcat server listens on (default loopback 127.0.0.1; e.g. 0.0.0.0 to let "
                         "other machines watch: an explicit choice, the viewer has no authentication)")
     p.set_defaults(func=cmd_view)
-    p = add("simulate", "seed 002's dynamic stages: the upper-limb gain search (Eq. 14) and the 15 posture-shift "
-                        "runs; reads the maps and statics (runs them if needed), writes <results>/<subject>/"
+    p = add("simulate", "seed 002's dynamic stages: the upper-limb gain search (Eq. 14) and the posture-shift "
+                        "runs (five shifts under the seed's three conditions -- UL alone, baseline, posture "
+                        "follower -- and our standing-minimum variant of the follower: 20 runs); reads the maps "
+                        "and statics (runs them if needed), writes <results>/<subject>/"
                         "{gains.json,simulations/*.npz,protocol_summary.json}")
     _common(p)
     p.set_defaults(func=cmd_simulate)
@@ -326,7 +328,8 @@ def build_parser() -> argparse.ArgumentParser:
     _trajopt_opts(p)
     p.set_defaults(func=cmd_trajopt)
     p = add("export", "the posture follower for embedded use; reads <results>/<subject>/activation_map.json and "
-                      "the subject's channel table, writes <results>/<subject>/export/posture_follower.{json,h,c}")
+                      "the subject's channel table, writes <results>/<subject>/export/posture_follower.json, "
+                      "pm_follower.{h,c}, pm_follower_safety.{h,c} and pm_follower_harness.c")
     _common(p)
     p.set_defaults(func=cmd_export)
     p = add("report", "collect what the studies wrote into one report; reads <results>/<subject>/{figures,tables}/, "

@@ -35,6 +35,8 @@ STUDIES_000 = ("table1_induced", "fig5_accel_map", "table2_regression", "fig7_tu
 STUDIES_TRAJOPT = ("trajopt_lower_bound",)
 # the four controllers (baseline, follower, ANN feedback, combined) in both protocols (after the lower bound)
 STUDIES_COMBINED = ("combined_controller",)
+# the report's sections, in order (reproduce and `posturemap report` build it the same way)
+REPORT_ORDER = STUDIES + STUDIES_000 + STUDIES_TRAJOPT + STUDIES_COMBINED
 # the meshcat page of the grid postures (skipped by --no-html)
 STUDIES_HTML = ("postures_page",)
 # the source tree whose git commit the manifest records
@@ -131,7 +133,7 @@ def _reproduce(cfg, stage_cfg, scheduler, workers, progress, seed000, html) -> d
     timings["total"] = time.perf_counter() - t0
     compute = update_ledger(results, timings, out.name, Path(cfg["seed000"]["subject"]).stem, started)
     manifest = write_manifest(results, cfg, summaries, timings, SOURCE_ROOT, compute)
-    report = write_report(results, manifest, order=STUDIES + STUDIES_000 + STUDIES_TRAJOPT + STUDIES_COMBINED,
+    report = write_report(results, manifest, order=REPORT_ORDER,
                           folders={"002": out.name, "000": Path(cfg["seed000"]["subject"]).stem})
     written += [manifest, report, report.with_name("REPORT.html")]
     return {**res, "written": [str(p) for p in written], "total_s": timings["total"]}

@@ -1,5 +1,6 @@
 """Seed 002's posture-shift stages (Audu et al. 2014), each cached by the hash of its inputs: the Eq. 14
-upper-limb gain search (``gains.json``) and the 30-s protocol's 15 runs under the three conditions
+upper-limb gain search (``gains.json``) and the 30-s protocol's runs: five shifts under the seed's three conditions
+and our standing-minimum variant (20 runs)
 (``simulations/*.npz``, ``protocol_summary.json``, ``protocol_percent_differences.csv``)."""
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ def protocol_companions(subject_dir: Path) -> list[Path]:
 
 def run_protocol_stage(subject_dir: Path, gains: UpperLimbGains | None = None, *, gains_source: str = "paper",
                        spec: ProtocolSpec | None = None, scheduler=None, workers=None) -> dict:
-    """The 15 runs into ``<subject_dir>/simulations/``, summary in ``protocol_summary.json`` (cached)."""
+    """The 20 runs (five shifts, four conditions) into ``<subject_dir>/simulations/``, summary in ``protocol_summary.json`` (cached)."""
     subject_dir = Path(subject_dir)
     spec = spec or spec_from_artifacts(subject_dir, subject_source(subject_dir))
     gains = gains or UpperLimbGains.paper()
