@@ -257,6 +257,43 @@ def cmd_replay(args):
         raise SystemExit(code)
 
 
+def cmd_live(args):
+    """``posturemap live``: an exported controller against a stimulator (posturemap.pipeline.live)."""
+    from .pipeline.live import run_live
+    from .stimulation.sciencemode import NotArmedError, Terminated
+    try:
+        report = run_live(args.export, args.subject or "audu2014", args.rehastim, armed=args.arm,
+                          inputs=args.inputs, duration_s=args.duration, device_map=args.device_map,
+                          log_path=args.log)
+    except NotArmedError as exc:
+        print(exc)
+        return
+    except (KeyboardInterrupt, Terminated) as exc:   # the session already sent the stop command
+        print("posturemap live: interrupted; stimulation stopped", file=sys.stderr)
+        raise SystemExit(exc.code if isinstance(exc, Terminated) else 130) from None
+    print(json.dumps(report.to_dict(), indent=1))
+
+
+def _add_live(sub):
+    p = sub.add_parser("live", help="run an exported controller live against a RehaStim2 (or the emulated one) "
+                       "on a simulated or logged input; nothing is stimulated without --arm",
+                       description=cmd_live.__doc__)
+    p.add_argument("export", type=Path, help="an exported controller (export/posture_follower.json, combined.json)")
+    p.add_argument("--subject", default=None, help="shipped subject or subject TOML: the channel table and, "
+                   "without --device-map, the [stimulator] channel map (default audu2014)")
+    p.add_argument("--rehastim", required=True, metavar="PORT",
+                   help="serial port of the RehaStim2 (e.g. /dev/ttyUSB0), or 'emulator' for the emulated device")
+    p.add_argument("--device-map", default=None, metavar="TOML", help="a TOML file with the [stimulator] map")
+    p.add_argument("--inputs", default="sway", metavar="sway|CSV",
+                   help="the controller's input: 'sway' (a simulated AP sway) or a CSV log t_s,<inputs> "
+                        "(default sway)")
+    p.add_argument("--duration", type=float, default=10.0, metavar="S", help="seconds to run (default 10)")
+    p.add_argument("--log", type=Path, default=None, metavar="JSONL", help="also log every frame (replay reads it)")
+    p.add_argument("--arm", action="store_true",
+                   help="really stimulate (without it the plan is printed and the port is not opened)")
+    p.set_defaults(func=cmd_live)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="posturemap", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -335,6 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "'posturemap replay --help' for its options")
     p.add_argument("replay_args", nargs=argparse.REMAINDER)
     p.set_defaults(func=cmd_replay)
+    _add_live(sub)
     p = add("reproduce", "runs every stage of both seeds and every study; writes figures (PNG + CSV + caption, "
                          "meshcat pages) and tables (markdown + CSV) into <results>/<subject>/{figures,tables}/ per "
                          "seed, paper-vs-ours rows and the lower bound into <results>/comparisons/, then "

@@ -117,10 +117,12 @@ def load_subject(path_or_name: str | Path) -> Subject:
         raise SubjectError(f"subject file {path_or_name} has no [subject] table")
     if not isinstance(data["subject"], dict):
         raise SubjectError(f"subject file {path_or_name}: 'subject' must be a table, got {data['subject']!r}")
-    unknown = sorted(set(data) - {"subject"})
+    # [stimulator] (the device channel map) is read by posturemap.stimulation.device_limits, not here
+    unknown = sorted(set(data) - {"subject", "stimulator"})
     if unknown:
         raise SubjectError(f"subject file {path_or_name}: unknown top-level table(s) or key(s) {unknown}; a subject "
-                           "file holds one [subject] table (channels as [[subject.channels]])")
+                           "file holds one [subject] table (channels as [[subject.channels]]) and optionally a "
+                           "[stimulator] device channel map")
     return subject_from_dict(data["subject"])
 
 

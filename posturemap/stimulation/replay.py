@@ -12,7 +12,11 @@ The command prints a summary (frames, duration, sequence gaps, flag counts,
 per-channel pulse-width range), can check every frame against a subject's
 channel limits and a rate limit (``--check``, ``--rate-limit``; exit status 1
 on a violation), and can stream the frames again to a loopback UDP port in
-the stimulator's frame format (``--udp PORT``, at ``--speed`` times real time).
+the stimulator's frame format (``--udp PORT``, at ``--speed`` times real time), or replay it to a
+RehaStim2 (``--rehastim PORT --check SUBJECT [--device-map FILE] --arm``; ``--rehastim emulator`` for the
+emulated device).  A replay to a device sends the logged pulse widths *through a fresh safety layer*
+(the subject's channel table, the default rate limit and watchdog, on the log's clock), never the
+file's numbers as they are; a log with a violation is not sent at all.
 """
 
 from __future__ import annotations
@@ -206,6 +210,26 @@ def replay_udp(log: StimLog, port: int, speed: float = 1.0, host: str = "127.0.0
     return sink.sent
 
 
+def replay_device(log: StimLog, table, port: str, device_map=None, *, armed: bool, speed: float = 1.0,
+                  out=sys.stdout):
+    """Replay the logged pulse widths to a stimulator through the safety layer (module docstring); the
+    :class:`~posturemap.stimulation.device_session.SessionReport`.  The stimulator's frame times are the
+    log's (so the rate limit and watchdog act as they did); ``speed`` paces the wall clock (0: no pacing)."""
+    from .device_session import device_session
+    if tuple(table.names) != tuple(log.channel_names):
+        raise LogError(f"log channels {log.channel_names} differ from the table's {table.names}")
+    t0 = next((f.t for f in log.frames if np.isfinite(f.t)), 0.0)
+    with device_session(table, port, device_map, armed=armed, out=out) as (stim, report):
+        w0 = time.monotonic()
+        for f in log.frames:
+            t = f.t - t0
+            if speed > 0 and np.isfinite(t):
+                time.sleep(max(0.0, w0 + t / speed - time.monotonic()))
+            stim.step(t, f.pulse_widths_us, command_t=t)
+            report.frames += 1
+    return report
+
+
 def _port(text: str) -> int:
     try:
         port = int(text)
@@ -238,7 +262,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--host", default=None, metavar="ADDRESS",
                    help="send the --udp stream to ADDRESS instead of loopback 127.0.0.1 (an explicit choice to "
                         "leave the machine: the stream is not authenticated)")
-    p.add_argument("--speed", type=_speed, default=1.0, help="replay speed for --udp (0: no pacing; default 1)")
+    p.add_argument("--speed", type=_speed, default=1.0,
+                   help="replay speed for --udp and --rehastim (0: no pacing; default 1)")
+    p.add_argument("--rehastim", default=None, metavar="PORT",
+                   help="replay to a RehaStim2 on serial PORT (e.g. /dev/ttyUSB0; 'emulator': the emulated device) "
+                        "through the safety layer; needs --check SUBJECT and --arm")
+    p.add_argument("--device-map", default=None, metavar="TOML",
+                   help="the [stimulator] channel map (default: the --check subject's TOML file)")
+    p.add_argument("--arm", action="store_true",
+                   help="really stimulate with --rehastim (without it the plan is printed and nothing is sent)")
     p.add_argument("--head", type=int, default=0, metavar="N", help="also print the first N frames")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     return p
@@ -262,6 +294,10 @@ def main(argv=None) -> int:
         except (ValueError, OSError) as exc:
             print(f"posturemap replay: error: {exc}", file=sys.stderr)
             return 2
+    if args.rehastim is not None:
+        code = _replay_to_device(args, log, problems, summary)
+        if code is not None:
+            return code
     if args.json:
         print(json.dumps(summary, indent=1))
     else:
@@ -276,6 +312,40 @@ def main(argv=None) -> int:
     for line in problems[:20]:
         print("VIOLATION " + line, file=sys.stderr)
     return 1 if problems else 0
+
+
+def _replay_to_device(args, log, problems, summary):
+    """``--rehastim``: an exit status when the replay did not happen, else None (the report is in ``summary``)."""
+    from .device_limits import load_device_map
+    from .sciencemode import NotArmedError, Terminated
+    if not args.check:
+        print("posturemap replay: error: --rehastim needs --check SUBJECT (the channel table the frames are "
+              "re-limited against)", file=sys.stderr)
+        return 2
+    if problems:
+        for line in problems[:20]:
+            print("VIOLATION " + line, file=sys.stderr)
+        print(f"posturemap replay: error: {len(problems)} violation(s) in {args.log}: not sent to a stimulator",
+              file=sys.stderr)
+        return 1
+    try:
+        table = table_for_subject(args.check)
+        dmap = load_device_map(args.device_map or args.check)
+        report = replay_device(log, table, args.rehastim, dmap, armed=args.arm, speed=args.speed,
+                               out=sys.stderr if args.json else sys.stdout)
+    except NotArmedError as exc:
+        print(f"posturemap replay: {exc}", file=sys.stderr)
+        return 0
+    except (KeyboardInterrupt, Terminated) as exc:     # the session's exit already sent the stop command
+        print("posturemap replay: interrupted; stimulation stopped", file=sys.stderr)
+        return exc.code if isinstance(exc, Terminated) else 130
+    except (PosturemapError, ValueError, OSError) as exc:
+        print(f"posturemap replay: error: {exc}", file=sys.stderr)
+        return 2
+    summary["rehastim"] = report.to_dict()
+    if not args.json:
+        print(f"rehastim: {json.dumps(report.to_dict())}")
+    return None
 
 
 if __name__ == "__main__":
