@@ -96,7 +96,7 @@ def logged_inputs(path, names):
 
 
 def run_live(export_path, subject, port: str, *, armed: bool, inputs: str = SWAY, duration_s: float = 10.0,
-             device_map=None, log_path=None, period_s: float = DEFAULT_FRAME_PERIOD_S, out=sys.stdout,
+             device_map=None, log_path=None, period_s: float = DEFAULT_FRAME_PERIOD_S, out=None,
              clock=None, sleep=None) -> SessionReport:
     """Run the export at ``port`` for ``duration_s`` s (module docstring); the session report.  ``subject``
     (a shipped name or TOML path) gives the channel table and, without ``device_map`` (a TOML path), the

@@ -54,10 +54,11 @@ class SessionReport:
 
 @contextlib.contextmanager
 def device_session(table: ChannelTable, port: str, device_map: DeviceMap | None = None, *, armed: bool,
-                   baseline_pw_us=None, sinks=(), out=sys.stdout, ack_timeout_s: float = 0.1, **stim_kw):
+                   baseline_pw_us=None, sinks=(), out=None, ack_timeout_s: float = 0.1, **stim_kw):
     """See the module docstring.  Yields ``(stimulator, report)``; raises NotArmedError (after printing
     the plan) when not armed, DeviceLimitError before anything is opened when the map conflicts."""
     plan = plan_stimulation(table, device_map)
+    out = sys.stdout if out is None else out
     print(("ARMED: will stimulate on " if armed else "NOT ARMED (nothing will be sent) -- plan for ") + port,
           file=out)
     print(plan.describe(), file=out, flush=True)

@@ -211,7 +211,7 @@ def replay_udp(log: StimLog, port: int, speed: float = 1.0, host: str = "127.0.0
 
 
 def replay_device(log: StimLog, table, port: str, device_map=None, *, armed: bool, speed: float = 1.0,
-                  out=sys.stdout):
+                  out=None):
     """Replay the logged pulse widths to a stimulator through the safety layer (module docstring); the
     :class:`~posturemap.stimulation.device_session.SessionReport`.  The stimulator's frame times are the
     log's (so the rate limit and watchdog act as they did); ``speed`` paces the wall clock (0: no pacing)."""

@@ -162,28 +162,37 @@ def decode_packet(body: bytes) -> Packet:
 
 
 class PacketReader:
-    """Splits a byte stream into packets (bytes before a start byte are dropped; bad packets counted)."""
+    """Splits a byte stream into packets by their structure (bytes before a start byte are dropped; bad
+    packets counted).  Not by searching the stop byte: the stuffed checksum is 0x0F (or 0xF0) whenever the
+    CRC is 0x5A (0xA5), so the header's two bytes after the 0x81 markers are taken whatever they are."""
     def __init__(self):
         self._buf, self.bad = bytearray(), 0
 
     def feed(self, data: bytes) -> list:
         self._buf += data
-        out = []
+        out, buf = [], self._buf
         while True:
-            i = self._buf.find(START)
+            i = buf.find(START)
             if i < 0:
-                self._buf.clear()
+                buf.clear()
                 return out
-            j = self._buf.find(STOP, i)
-            if j < 0:
-                del self._buf[:i]
+            del buf[:i]
+            if len(buf) < 5:
                 return out
-            body = bytes(self._buf[i:j + 1])
-            del self._buf[:j + 1]
+            if buf[1] != STUFF or buf[3] != STUFF:
+                self.bad += 1
+                del buf[:1]                    # not a packet start: look for the next one
+                continue
+            end = 5 + (buf[4] ^ KEY) + 1
+            if len(buf) < end:
+                return out
+            body = bytes(buf[:end])
             try:
                 out.append(decode_packet(body))
+                del buf[:end]
             except PacketError:
                 self.bad += 1
+                del buf[:1]
 
 
 def signed(b: int) -> int:
