@@ -275,9 +275,10 @@ def cmd_live(args):
 
 
 def _add_live(sub):
-    p = sub.add_parser("live", help="run an exported controller live against a RehaStim2 (or the emulated one) "
-                       "on a simulated or logged input; nothing is stimulated without --arm",
-                       description=cmd_live.__doc__)
+    text = ("run an exported controller live against a RehaStim2 (or the emulated one) on a simulated or logged "
+            "input; reads EXPORT (export/*.json) and the subject's channel table and [stimulator] map, writes only "
+            "--log JSONL; nothing is stimulated without --arm (docs/stimulator.md)")
+    p = sub.add_parser("live", help=text, description=text)
     p.add_argument("export", type=Path, help="an exported controller (export/posture_follower.json, combined.json)")
     p.add_argument("--subject", default=None, help="shipped subject or subject TOML: the channel table and, "
                    "without --device-map, the [stimulator] channel map (default audu2014)")

@@ -25,7 +25,6 @@ import bisect
 import csv
 import dataclasses
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -113,7 +112,7 @@ def run_live(export_path, subject, port: str, *, armed: bool, inputs: str = SWAY
         x = source_in(t)
         return None if x is None else export.step(*x)[0]
     sinks = [JsonlSink(Path(log_path))] if log_path else []
-    n = max(1, int(round(duration_s / period_s)))
+    n = max(1, round(duration_s / period_s))
     kw = {k: v for k, v in (("clock", clock), ("sleep", sleep)) if v is not None}
     with device_session(table, port, dmap, armed=armed, baseline_pw_us=export.baseline, sinks=sinks,
                         out=out) as (stim, report):

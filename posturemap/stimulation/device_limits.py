@@ -99,8 +99,8 @@ class StimulationPlan:
 
     def describe(self) -> str:
         """The printout an armed start shows: what will be stimulated, where, how strongly."""
-        lines = [f"{self.limits.model.value}: main stimulation interval {self.main_interval_ms:g} ms "
-                 f"({self.main_frequency_hz:g} Hz), low-frequency factor {self.low_frequency_factor}"]
+        lines = [(f"{self.limits.model.value}: main stimulation interval {self.main_interval_ms:g} ms "
+                  f"({self.main_frequency_hz:g} Hz), low-frequency factor {self.low_frequency_factor}")]
         for m in self.mapped:
             lines.append(f"  device channel {m.device_channel}: {m.channel} ({m.kind}) {m.current_mA:g} mA, "
                          f"{m.frequency_hz:g} Hz, pulse width from the safety layer's frames "
@@ -132,7 +132,7 @@ class DeviceMap:
     source: str = ""
 
     @classmethod
-    def from_table(cls, table: dict, source: str = "") -> "DeviceMap":
+    def from_table(cls, table: dict, source: str = "") -> DeviceMap:
         where = f"[stimulator] of {source}" if source else "[stimulator]"
         unknown = set(table) - {"device", "channels"}
         if unknown:

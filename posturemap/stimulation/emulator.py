@@ -56,7 +56,8 @@ class ChannelListSetup:
 
 def decode_init_channel_list(data: bytes) -> ChannelListSetup:
     lff, mask, low, _ipi, msb, lsb, _mode = data[:7]
-    bits = lambda m: tuple(k + 1 for k in range(8) if m >> k & 1)       # noqa: E731
+    def bits(m):
+        return tuple(k + 1 for k in range(8) if m >> k & 1)
     return ChannelListSetup(lff, bits(mask), bits(low), 1.0 + 0.5 * (msb * 256 + lsb))
 
 

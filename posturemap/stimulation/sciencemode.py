@@ -237,7 +237,7 @@ def wire_pulses(plan: StimulationPlan, frame: Frame) -> tuple:
                                    f"[{m.pw_min_us:g}, {m.pw_max_us:g}] us: not a safety-layer frame")
         w = math.floor(p + 1e-9)
         out.append(WirePulse(m.device_channel, 0, 0) if w < plan.limits.pw_floor_us
-                   else WirePulse(m.device_channel, w, int(round(m.current_mA))))
+                   else WirePulse(m.device_channel, w, round(m.current_mA)))
     return tuple(out)
 
 

@@ -3,7 +3,8 @@
 Frames go to sinks: :class:`CsvSink`, :class:`JsonlSink` (file logs, flushed
 every frame, read back by :mod:`posturemap.replay`) and :class:`UdpSink`
 (loopback by default, its socket bound to loopback; another address only with
-``allow_remote=True``).  A sink's exception propagates (a log that cannot be written
+``allow_remote=True``); a RehaStim2 stimulator takes them through
+:class:`posturemap.stimulation.sciencemode.ScienceModeSink` (``docs/stimulator.md``).  A sink's exception propagates (a log that cannot be written
 stops the run loudly), except UDP send errors, which are counted
 (``UdpSink.errors``): a missing receiver must not stop the stimulator.
 

@@ -2,6 +2,7 @@
 what the device receives, and the stop command on every fault."""
 from __future__ import annotations
 
+import io
 import math
 import os
 import signal
@@ -131,11 +132,11 @@ def test_limit_conflict_is_refused_before_the_port_is_opened(tmp_path):
     bad = _map({"channel": "RSO", "device_channel": 1, "current_mA": 60})
     # a port that cannot be opened: the plan's error comes first, so the port was never tried
     with pytest.raises(DeviceLimitError, match="current 60 mA"):
-        with device_session(TABLE, "/nonexistent/ttyUSB9", bad, armed=True, out=open(os.devnull, "w")):
+        with device_session(TABLE, "/nonexistent/ttyUSB9", bad, armed=True, out=io.StringIO()):
             pass
     with RehaStim2Emulator() as emu:
         with pytest.raises(DeviceLimitError):
-            with device_session(TABLE, emu.port, bad, armed=True, out=open(os.devnull, "w")):
+            with device_session(TABLE, emu.port, bad, armed=True, out=io.StringIO()):
                 pass
         time.sleep(0.1)
     assert emu.received == [] and not emu.connected
@@ -202,10 +203,9 @@ def test_a_frame_outside_the_table_is_not_sent():
 
 
 def test_the_watchdog_takes_the_device_to_the_baseline_when_commands_stop():
-    plan = plan_stimulation(TABLE, PLAN_MAP)
     clock = {"t": 0.0}
     with RehaStim2Emulator() as emu:
-        with device_session(TABLE, emu.port, PLAN_MAP, armed=True, out=open(os.devnull, "w")) as (stim, rep):
+        with device_session(TABLE, emu.port, PLAN_MAP, armed=True, out=io.StringIO()) as (stim, rep):
             drive(stim, lambda t: list(TABLE.pw_max) if t < 0.5 else None, 40, clock=lambda: clock["t"],
                   sleep=lambda s: clock.__setitem__("t", clock["t"] + 0.05))
     got = emu.updates()
@@ -217,7 +217,7 @@ def test_the_watchdog_takes_the_device_to_the_baseline_when_commands_stop():
 # --- the stop command on every fault -------------------------------------------------------------
 
 def _session(emu, **kw):
-    return device_session(TABLE, emu.port, PLAN_MAP, armed=True, out=open(os.devnull, "w"), **kw)
+    return device_session(TABLE, emu.port, PLAN_MAP, armed=True, out=io.StringIO(), **kw)
 
 
 def _run_until(stim, fault, at=5, n=20):
@@ -240,6 +240,7 @@ def test_stop_on_a_device_error():
             with _session(emu) as (stim, _):
                 _run_until(stim, lambda: emu.stimulation_error(-2))
         assert _stop_after_last_update(emu)
+        assert len(emu.updates()) == 6 and emu.output == {}        # the 6th crossed the error packet
 
 
 def test_stop_on_an_acknowledgement_timeout():
@@ -250,6 +251,7 @@ def test_stop_on_an_acknowledgement_timeout():
                 _run_until(stim, emu.stop_acking)
         assert time.monotonic() - t0 < 2.0
         assert _stop_after_last_update(emu)
+        assert len(emu.updates()) == 6                             # the 6th was never acknowledged
 
 
 @pytest.mark.parametrize("exc", [KeyboardInterrupt, ValueError])
@@ -310,11 +312,12 @@ def test_stop_on_sigterm_and_on_process_exit(mode):
             if mode == "sigterm":
                 assert emu.wait_for(lambda e: len(e.updates()) >= 5, 8.0)
                 child.send_signal(signal.SIGTERM)
-            out, err = child.communicate(timeout=8)
+            _, err = child.communicate(timeout=8)
         finally:
             child.kill()
         assert child.returncode == (143 if mode == "sigterm" else 0), err
         assert _stop_after_last_update(emu)
+        assert len(emu.updates()) >= 5 if mode == "sigterm" else len(emu.updates()) == 5
         assert [w for _, w in emu.events] == ["connected", "stimulating", "stopped"]
 
 
@@ -410,12 +413,12 @@ def _follower(tmp_path):
 
 def test_live_runs_an_exported_controller_on_a_simulated_and_a_logged_input(tmp_path):
     from posturemap.pipeline.live import run_live
-    export, path = _follower(tmp_path)
+    _, path = _follower(tmp_path)
     subject = _subject_file(tmp_path)
     clock = {"t": 0.0}
     fake = {"clock": lambda: clock["t"], "sleep": lambda s: clock.__setitem__("t", clock["t"] + 0.05)}
     with RehaStim2Emulator() as emu:
-        rep = run_live(path, str(subject), emu.port, armed=True, duration_s=2.0, out=open(os.devnull, "w"),
+        rep = run_live(path, str(subject), emu.port, armed=True, duration_s=2.0, out=io.StringIO(),
                        log_path=tmp_path / "live.jsonl", **fake)
         assert emu.wait_for(lambda e: "STOP_CHANNEL_LIST" in e.commands())
     assert rep.frames == rep.device_updates == 40 and rep.stopped
@@ -431,7 +434,7 @@ def test_live_runs_an_exported_controller_on_a_simulated_and_a_logged_input(tmp_
     clock["t"] = 0.0
     with RehaStim2Emulator() as emu:
         run_live(path, str(subject), emu.port, armed=True, inputs=str(csv), duration_s=2.0,
-                 out=open(os.devnull, "w"), **fake)
+                 out=io.StringIO(), **fake)
     assert emu.updates()[-1] == {1: (0, 0, 0), 2: (0, 30, 20)}
 
 
@@ -451,3 +454,17 @@ def test_live_cli_dry_run_and_the_emulator(tmp_path, capsys, monkeypatch):
     code, out = _cli(capsys, "live", str(path), "--subject", str(subject), "--rehastim", "emulator",
                      "--device-map", str(bad), "--arm")
     assert code == 2 and "ARMED" not in out
+
+
+def test_the_shipped_example_map_plans_for_audu2014():
+    from posturemap.stimulation import table_for_subject
+    plan = plan_stimulation(table_for_subject("audu2014"), load_device_map(ROOT / "examples" / "rehastim2_audu2014.toml"))
+    assert [m.channel for m in plan.mapped] == ["RSO", "LSO", "RTA", "LTA", "RVL", "LVL", "RGM", "LGM"]
+    assert len(plan.unmapped) == 10 and plan.main_interval_ms == 50.0
+
+
+def test_live_help_says_what_it_reads_and_writes():
+    from posturemap.cli import build_parser
+    sub = next(a for a in build_parser()._subparsers._group_actions)
+    text = " ".join(sub.choices["live"].format_help().split())
+    assert "reads EXPORT" in text and "writes only --log" in text and "--arm" in text
