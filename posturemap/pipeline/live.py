@@ -100,6 +100,8 @@ def run_live(export_path, subject, port: str, *, armed: bool, inputs: str = SWAY
     """Run the export at ``port`` for ``duration_s`` s (module docstring); the session report.  ``subject``
     (a shipped name or TOML path) gives the channel table and, without ``device_map`` (a TOML path), the
     ``[stimulator]`` channel map."""
+    if not (math.isfinite(duration_s) and duration_s > 0):
+        raise LiveInputError(f"duration must be a positive number of seconds, got {duration_s!r}")
     table = table_for_subject(subject)
     export = load_export(export_path, expected_table=table)
     if export.kind not in INPUT_NAMES:

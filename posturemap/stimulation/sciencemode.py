@@ -45,6 +45,7 @@ import os
 import select
 import signal
 import termios
+import threading
 import time
 
 from ..infra.errors import PosturemapError
@@ -415,7 +416,7 @@ class ScienceModeSink(Sink):
         try:
             self._command(Command.STOP_CHANNEL_LIST)
             self.stopped = True
-        except ScienceModeError:
+        except BaseException:          # a timeout, a closed port, or a second Ctrl-C while waiting
             self._fail_stop()
             raise
         self._release()
@@ -427,9 +428,14 @@ class Terminated(SystemExit):
 
 @contextlib.contextmanager
 def terminate_on_sigterm():
-    """Within the block SIGTERM raises :class:`Terminated` (exit status 143) in the main thread."""
+    """Within the block SIGTERM raises :class:`Terminated` (exit status 143) in the main thread.  Elsewhere
+    (Python sets signal handlers only from the main thread) the block runs unchanged and the ``atexit``
+    hook and the device's own watchdog remain."""
     def handler(signum, frame):
         raise Terminated(128 + signum)
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
     old = signal.signal(signal.SIGTERM, handler)
     try:
         yield

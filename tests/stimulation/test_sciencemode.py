@@ -468,3 +468,33 @@ def test_live_help_says_what_it_reads_and_writes():
     sub = next(a for a in build_parser()._subparsers._group_actions)
     text = " ".join(sub.choices["live"].format_help().split())
     assert "reads EXPORT" in text and "writes only --log" in text and "--arm" in text
+
+
+_PYSCIENCEMODE_CLIENT = textwrap.dedent("""
+    import sys, time
+    from pysciencemode import Channel, Device, Modes, Rehastim2
+    st = Rehastim2(sys.argv[1], show_log=False)
+    chs = [Channel(no_channel=1, amplitude=20, pulse_width=120, mode=Modes.SINGLE, device_type=Device.Rehastim2),
+           Channel(no_channel=3, amplitude=10, pulse_width=240, mode=Modes.SINGLE, device_type=Device.Rehastim2)]
+    st.init_channel(stimulation_interval=50, list_channels=chs)
+    st.start_stimulation(upd_list_channels=chs)
+    time.sleep(0.1)
+    st.end_stimulation()
+    st.disconnect()
+    st.close_port()
+""")
+
+
+@pytest.mark.skipif(not os.environ.get("PYSCIENCEMODE_PYTHON"),
+                    reason="set PYSCIENCEMODE_PYTHON to a Python with pysciencemode installed (optional cross-check)")
+def test_the_pysciencemode_client_drives_the_emulator():
+    # the third-party client (pysciencemode, which has driven real RehaStim2s) against our emulated device: its
+    # packets decode with our CRC and stuffing, and it accepts our Init and acknowledgements
+    with RehaStim2Emulator() as emu:
+        r = subprocess.run([os.environ["PYSCIENCEMODE_PYTHON"], "-c", _PYSCIENCEMODE_CLIENT, emu.port],
+                           capture_output=True, text=True, timeout=20)
+        assert r.returncode == 0, r.stderr
+        assert emu.wait_for(lambda e: "STOP_CHANNEL_LIST" in e.commands())
+    assert emu.setups[0].active == (1, 3) and emu.setups[0].main_interval_ms == 50.0
+    assert emu.updates() == [{1: (0, 120, 20), 3: (0, 240, 10)}]
+    assert [w for _, w in emu.events] == ["connected", "stimulating", "stopped"]
