@@ -96,7 +96,7 @@ def logged_inputs(path, names):
 
 def run_live(export_path, subject, port: str, *, armed: bool, inputs: str = SWAY, duration_s: float = 10.0,
              device_map=None, log_path=None, period_s: float = DEFAULT_FRAME_PERIOD_S, out=None,
-             clock=None, sleep=None) -> SessionReport:
+             clock=None, sleep=None, ack_timeout_s=None) -> SessionReport:
     """Run the export at ``port`` for ``duration_s`` s (module docstring); the session report.  ``subject``
     (a shipped name or TOML path) gives the channel table and, without ``device_map`` (a TOML path), the
     ``[stimulator]`` channel map."""
@@ -117,6 +117,6 @@ def run_live(export_path, subject, port: str, *, armed: bool, inputs: str = SWAY
     n = max(1, round(duration_s / period_s))
     kw = {k: v for k, v in (("clock", clock), ("sleep", sleep)) if v is not None}
     with device_session(table, port, dmap, armed=armed, baseline_pw_us=export.baseline, sinks=sinks,
-                        out=out) as (stim, report):
+                        out=out, ack_timeout_s=ack_timeout_s) as (stim, report):
         drive(stim, command, n, period_s, report=report, **kw)
     return report

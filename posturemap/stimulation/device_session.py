@@ -23,7 +23,8 @@ import time
 
 from .channels import ChannelTable
 from .device_limits import DeviceMap, StimulationPlan, plan_stimulation
-from .sciencemode import NotArmedError, ScienceModeSink, terminate_on_sigterm
+from .sciencemode import (ACK_TIMEOUT_S, EMULATOR_ACK_TIMEOUT_S, NotArmedError, ScienceModeSink,
+                          terminate_on_sigterm)
 from .stimulator import DEFAULT_FRAME_PERIOD_S, Stimulator
 
 EMULATOR = "emulator"
@@ -54,9 +55,10 @@ class SessionReport:
 
 @contextlib.contextmanager
 def device_session(table: ChannelTable, port: str, device_map: DeviceMap | None = None, *, armed: bool,
-                   baseline_pw_us=None, sinks=(), out=None, ack_timeout_s: float = 0.1, **stim_kw):
+                   baseline_pw_us=None, sinks=(), out=None, ack_timeout_s: float | None = None, **stim_kw):
     """See the module docstring.  Yields ``(stimulator, report)``; raises NotArmedError (after printing
-    the plan) when not armed, DeviceLimitError before anything is opened when the map conflicts."""
+    the plan) when not armed, DeviceLimitError before anything is opened when the map conflicts.
+    ``ack_timeout_s`` defaults to :data:`ACK_TIMEOUT_S`, or :data:`EMULATOR_ACK_TIMEOUT_S` for ``"emulator"``."""
     plan = plan_stimulation(table, device_map)
     out = sys.stdout if out is None else out
     print(("ARMED: will stimulate on " if armed else "NOT ARMED (nothing will be sent) -- plan for ") + port,
@@ -67,6 +69,8 @@ def device_session(table: ChannelTable, port: str, device_map: DeviceMap | None 
     report = SessionReport(plan, port)
     with contextlib.ExitStack() as stack:
         emu = None
+        if ack_timeout_s is None:
+            ack_timeout_s = EMULATOR_ACK_TIMEOUT_S if port == EMULATOR else ACK_TIMEOUT_S
         if port == EMULATOR:
             from .emulator import RehaStim2Emulator
             emu = stack.enter_context(RehaStim2Emulator(plan.limits))

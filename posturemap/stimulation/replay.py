@@ -211,7 +211,7 @@ def replay_udp(log: StimLog, port: int, speed: float = 1.0, host: str = "127.0.0
 
 
 def replay_device(log: StimLog, table, port: str, device_map=None, *, armed: bool, speed: float = 1.0,
-                  out=None):
+                  out=None, ack_timeout_s=None):
     """Replay the logged pulse widths to a stimulator through the safety layer (module docstring); the
     :class:`~posturemap.stimulation.device_session.SessionReport`.  The stimulator's frame times are the
     log's (so the rate limit and watchdog act as they did); ``speed`` paces the wall clock (0: no pacing)."""
@@ -219,7 +219,8 @@ def replay_device(log: StimLog, table, port: str, device_map=None, *, armed: boo
     if tuple(table.names) != tuple(log.channel_names):
         raise LogError(f"log channels {log.channel_names} differ from the table's {table.names}")
     t0 = next((f.t for f in log.frames if np.isfinite(f.t)), 0.0)
-    with device_session(table, port, device_map, armed=armed, out=out) as (stim, report):
+    with device_session(table, port, device_map, armed=armed, out=out, ack_timeout_s=ack_timeout_s) as (stim,
+                                                                                                         report):
         w0 = time.monotonic()
         for f in log.frames:
             t = f.t - t0

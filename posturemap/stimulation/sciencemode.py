@@ -37,6 +37,7 @@ if the process exits with the sink still open.
 from __future__ import annotations
 
 import atexit
+import collections
 import contextlib
 import dataclasses
 import enum
@@ -58,6 +59,8 @@ _STUFFED = frozenset((0xF0, 0x0F, 0x81, 0x55, 0x0A))
 BAUD = termios.B460800            # RehaStim2: 460800 baud, 8 data bits, even parity, 1 stop bit
 INTER_PULSE_CODE = 1              # (inter-pulse interval 2 ms - 1.5 ms) * 2: only used by doublets/triplets
 MODE_SINGLE = 0                   # one biphasic pulse per period on a channel
+ACK_TIMEOUT_S = 0.1               # our choice: two 50-ms frames for an acknowledgement, then stop
+EMULATOR_ACK_TIMEOUT_S = 1.0      # the emulated device is a Python thread: a loaded machine must not time it out
 
 
 class Command(enum.IntEnum):
@@ -314,14 +317,15 @@ class ScienceModeSink(Sink):
     """Sends every safety-layer frame to a RehaStim2 (ScienceMode2) on ``port``; see the module docstring.
 
     ``armed`` must be True or :meth:`start` refuses before opening the port.  ``ack_timeout_s``
-    (default 0.1 s, our choice: two 50-ms frames) bounds the wait for each acknowledgement,
+    (default :data:`ACK_TIMEOUT_S`) bounds the wait for each acknowledgement,
     ``connect_timeout_s`` (default 5 s) the wait for the device's Init.  Give it to a
     :class:`~posturemap.stimulation.Stimulator` first among its sinks."""
-    def __init__(self, port: str, plan: StimulationPlan, *, armed: bool = False, ack_timeout_s: float = 0.1,
+    def __init__(self, port: str, plan: StimulationPlan, *, armed: bool = False, ack_timeout_s: float = ACK_TIMEOUT_S,
                  connect_timeout_s: float = 5.0, open_port=SerialPort):
         self.port_path, self.plan, self.armed = port, plan, armed
         self.ack_timeout_s, self.connect_timeout_s, self._open = ack_timeout_s, connect_timeout_s, open_port
         self._port, self._reader, self._number, self.sent_updates = None, PacketReader(), 0, 0
+        self._pending = collections.deque()            # packets read but not yet looked at
         self.stopped = False
 
     @property
@@ -350,9 +354,11 @@ class ScienceModeSink(Sink):
         self._number = (self._number + 1) % 256
 
     def _packets(self, deadline: float):
-        """Packets as they arrive until ``deadline`` (monotonic s); a StimulationError raises at once."""
+        """Packets in arrival order until ``deadline`` (monotonic s), those read earlier but not yet looked
+        at first (one read can bring an acknowledgement and an error after it); a StimulationError raises."""
         while True:
-            for p in self._reader.feed(self._port.read(deadline - time.monotonic())):
+            while self._pending:
+                p = self._pending.popleft()
                 if p.command == Command.STIMULATION_ERROR:
                     code = signed(p.data[0]) if p.data else 0
                     raise DeviceRefused(f"{self.port_path}: stimulation error {code} "
@@ -360,6 +366,7 @@ class ScienceModeSink(Sink):
                 yield p
             if time.monotonic() >= deadline:
                 return
+            self._pending.extend(self._reader.feed(self._port.read(deadline - time.monotonic())))
 
     def _handshake(self) -> None:
         for p in self._packets(time.monotonic() + self.connect_timeout_s):
@@ -369,6 +376,8 @@ class ScienceModeSink(Sink):
         raise DeviceTimeout(f"{self.port_path}: no Init from the device within {self.connect_timeout_s:g} s")
 
     def _command(self, command: Command, data=b"", timeout_s=None) -> None:
+        for _ in self._packets(time.monotonic()):     # an error that came after the last acknowledgement
+            pass                                       # raises before anything more is sent
         self._send(command, data)
         for p in self._packets(time.monotonic() + (timeout_s or self.ack_timeout_s)):
             if p.command == command + 1:

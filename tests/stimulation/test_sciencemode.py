@@ -122,7 +122,7 @@ def test_low_frequency_channels_and_the_init_packet():
     plan = plan_stimulation(TABLE, _map({"channel": "RSO", "device_channel": 1},
                                         {"channel": "LSO", "device_channel": 4, "frequency_hz": 5.0}))
     assert (plan.main_interval_ms, plan.low_frequency_factor) == (50.0, 3)
-    with RehaStim2Emulator() as emu, Stimulator(TABLE, sinks=[ScienceModeSink(emu.port, plan, armed=True)]):
+    with RehaStim2Emulator() as emu, Stimulator(TABLE, sinks=[ScienceModeSink(emu.port, plan, armed=True, **SLACK)]):
         pass
     s = emu.setups[0]
     assert (s.active, s.low_frequency, s.low_frequency_factor, s.main_interval_ms) == ((1, 4), (4,), 3, 50.0)
@@ -179,7 +179,7 @@ def test_recorded_pulses_equal_the_safety_layers_frames():
         commands.append(None if kind == 5 else [math.nan] * 4 if kind == 6 else
                         list(rng.uniform(-100, 400, 4)) if kind in (0, 3) else list(rng.uniform(0, 250, 4)))
     with RehaStim2Emulator() as emu:
-        with Stimulator(TABLE, sinks=[ScienceModeSink(emu.port, plan, armed=True)]) as stim:
+        with Stimulator(TABLE, sinks=[ScienceModeSink(emu.port, plan, armed=True, **SLACK)]) as stim:
             frames = [stim.step(0.05 * k, c, command_t=0.05 * k) for k, c in enumerate(commands)]
         assert emu.wait_for(lambda e: "STOP_CHANNEL_LIST" in e.commands())
     got = emu.updates()
@@ -205,7 +205,7 @@ def test_a_frame_outside_the_table_is_not_sent():
 def test_the_watchdog_takes_the_device_to_the_baseline_when_commands_stop():
     clock = {"t": 0.0}
     with RehaStim2Emulator() as emu:
-        with device_session(TABLE, emu.port, PLAN_MAP, armed=True, out=io.StringIO()) as (stim, rep):
+        with device_session(TABLE, emu.port, PLAN_MAP, armed=True, out=io.StringIO(), **SLACK) as (stim, rep):
             drive(stim, lambda t: list(TABLE.pw_max) if t < 0.5 else None, 40, clock=lambda: clock["t"],
                   sleep=lambda s: clock.__setitem__("t", clock["t"] + 0.05))
     got = emu.updates()
@@ -216,8 +216,11 @@ def test_the_watchdog_takes_the_device_to_the_baseline_when_commands_stop():
 
 # --- the stop command on every fault -------------------------------------------------------------
 
+SLACK = {"ack_timeout_s": 1.0}      # the emulator is a thread in this process: give a loaded machine time
+
+
 def _session(emu, **kw):
-    return device_session(TABLE, emu.port, PLAN_MAP, armed=True, out=io.StringIO(), **kw)
+    return device_session(TABLE, emu.port, PLAN_MAP, armed=True, out=io.StringIO(), **{**SLACK, **kw})
 
 
 def _run_until(stim, fault, at=5, n=20):
@@ -243,11 +246,43 @@ def test_stop_on_a_device_error():
         assert len(emu.updates()) == 6 and emu.output == {}        # the 6th crossed the error packet
 
 
+class ScriptedPort:
+    """A port whose device answers each write from a script: (Init first) then one reply per packet."""
+    def __init__(self, replies):
+        self.written, self.replies, self.inbox = [], list(replies), encode_packet(0, Command.INIT, b"\x01")
+
+    def write(self, data):
+        self.written.append(decode_packet(data).command)
+        if self.replies and self.written[-1] != Command.INIT_ACK:
+            self.inbox += self.replies.pop(0)
+
+    def read(self, timeout_s):
+        data, self.inbox = self.inbox, b""
+        return data
+
+    def close(self):
+        pass
+
+
+def test_an_error_read_together_with_an_acknowledgement_is_not_lost():
+    ack = lambda c: encode_packet(1, c + 1, b"\x00")                                   # noqa: E731
+    err = encode_packet(2, Command.STIMULATION_ERROR, bytes((0xFF,)))                  # -1: emergency switch
+    port = ScriptedPort([ack(Command.INIT_CHANNEL_LIST), ack(Command.START_CHANNEL_LIST) + err])
+    stim = Stimulator(TABLE, sinks=[ScienceModeSink("scripted", plan_stimulation(TABLE, PLAN_MAP), armed=True,
+                                                    open_port=lambda p: port)])
+    stim.step(0.0, None)
+    with pytest.raises(DeviceRefused, match="emergency switch"):
+        stim.step(0.05, None)
+    # the second update was never sent: the error was found first, and the stop went out
+    assert port.written == [Command.INIT_ACK, Command.INIT_CHANNEL_LIST, Command.START_CHANNEL_LIST,
+                            Command.STOP_CHANNEL_LIST]
+
+
 def test_stop_on_an_acknowledgement_timeout():
     with RehaStim2Emulator() as emu:
         t0 = time.monotonic()
-        with pytest.raises(DeviceTimeout, match="no acknowledgement of START_CHANNEL_LIST within 0.1 s"):
-            with _session(emu) as (stim, _):
+        with pytest.raises(DeviceTimeout, match="no acknowledgement of START_CHANNEL_LIST within 0.3 s"):
+            with _session(emu, ack_timeout_s=0.3) as (stim, _):
                 _run_until(stim, emu.stop_acking)
         assert time.monotonic() - t0 < 2.0
         assert _stop_after_last_update(emu)
@@ -268,7 +303,7 @@ def test_stop_on_ctrl_c_and_on_an_error_in_the_controller(exc):
 
 def test_unplugged_port_fails_at_once_and_the_device_watchdog_stops():
     with RehaStim2Emulator(watchdog_s=0.2) as emu:
-        sink = ScienceModeSink(emu.port, plan_stimulation(TABLE, PLAN_MAP), armed=True)
+        sink = ScienceModeSink(emu.port, plan_stimulation(TABLE, PLAN_MAP), armed=True, **SLACK)
         t0 = time.monotonic()
         with pytest.raises(DeviceDisconnected):
             with Stimulator(TABLE, sinks=[sink]) as stim:
@@ -290,12 +325,13 @@ _CHILD = textwrap.dedent("""
     from posturemap.stimulation.sciencemode import ScienceModeSink
     port, mode = sys.argv[1], sys.argv[2]
     if mode == "sigterm":
-        with device_session(TABLE, port, PLAN_MAP, armed=True) as (stim, _):
+        with device_session(TABLE, port, PLAN_MAP, armed=True, ack_timeout_s=1.0) as (stim, _):
             for k in range(100000):
                 stim.step(0.05 * k, list(TABLE.pw_max), command_t=0.05 * k)
                 time.sleep(0.01)
     else:   # exit with the stimulator still open: only the atexit hook can stop the device
-        stim = Stimulator(TABLE, sinks=[ScienceModeSink(port, plan_stimulation(TABLE, PLAN_MAP), armed=True)])
+        stim = Stimulator(TABLE, sinks=[ScienceModeSink(port, plan_stimulation(TABLE, PLAN_MAP), armed=True,
+                                                 ack_timeout_s=1.0)])
         for k in range(5):
             stim.step(0.05 * k, list(TABLE.pw_max), command_t=0.05 * k)
         print("exiting", flush=True)
@@ -310,7 +346,9 @@ def test_stop_on_sigterm_and_on_process_exit(mode):
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             if mode == "sigterm":
-                assert emu.wait_for(lambda e: len(e.updates()) >= 5, 8.0)
+                if not emu.wait_for(lambda e: len(e.updates()) >= 5, 8.0):
+                    child.kill()
+                    pytest.fail(f"the child never stimulated: {child.communicate()[1][-2000:]} {emu.commands()}")
                 child.send_signal(signal.SIGTERM)
             _, err = child.communicate(timeout=8)
         finally:
@@ -384,9 +422,12 @@ def test_replay_to_the_device_goes_through_the_safety_layer(tmp_path, capsys):
         sink.write(Frame(0.05 * k, k, (30.0, 0.0, 0.0 if k < 2 else 200.0, 0.0)))
     sink.close()
     with RehaStim2Emulator() as emu:
-        code, out = _cli(capsys, "replay", str(log), "--rehastim", emu.port, "--check", str(subject), "--arm",
-                         "--speed", "0")
-        assert code == 0
+        from posturemap.stimulation.replay import read_log, replay_device
+        from posturemap.stimulation.adapters import table_for_subject
+        out = io.StringIO()
+        replay_device(read_log(log), table_for_subject(str(subject)), emu.port, load_device_map(subject), armed=True,
+                      speed=0, out=out, **SLACK)
+        out = out.getvalue()
         assert emu.wait_for(lambda e: "STOP_CHANNEL_LIST" in e.commands())
     rta = [u[1][1] for u in emu.updates()]    # device channel 1 = RTA at 30 mA
     assert rta == [0, 0, 50, 100, 150, 200, 200, 200, 200, 200, 200, 200]   # rate limited, not the jump
@@ -419,7 +460,7 @@ def test_live_runs_an_exported_controller_on_a_simulated_and_a_logged_input(tmp_
     fake = {"clock": lambda: clock["t"], "sleep": lambda s: clock.__setitem__("t", clock["t"] + 0.05)}
     with RehaStim2Emulator() as emu:
         rep = run_live(path, str(subject), emu.port, armed=True, duration_s=2.0, out=io.StringIO(),
-                       log_path=tmp_path / "live.jsonl", **fake)
+                       log_path=tmp_path / "live.jsonl", **fake, **SLACK)
         assert emu.wait_for(lambda e: "STOP_CHANNEL_LIST" in e.commands())
     assert rep.frames == rep.device_updates == 40 and rep.stopped
     from posturemap.stimulation.replay import read_log
@@ -434,7 +475,7 @@ def test_live_runs_an_exported_controller_on_a_simulated_and_a_logged_input(tmp_
     clock["t"] = 0.0
     with RehaStim2Emulator() as emu:
         run_live(path, str(subject), emu.port, armed=True, inputs=str(csv), duration_s=2.0,
-                 out=io.StringIO(), **fake)
+                 out=io.StringIO(), **fake, **SLACK)
     assert emu.updates()[-1] == {1: (0, 0, 0), 2: (0, 30, 20)}
 
 
