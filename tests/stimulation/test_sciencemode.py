@@ -265,7 +265,8 @@ class ScriptedPort:
 
 
 def test_an_error_read_together_with_an_acknowledgement_is_not_lost():
-    ack = lambda c: encode_packet(1, c + 1, b"\x00")                                   # noqa: E731
+    def ack(c):
+        return encode_packet(1, c + 1, b"\x00")
     err = encode_packet(2, Command.STIMULATION_ERROR, bytes((0xFF,)))                  # -1: emergency switch
     port = ScriptedPort([ack(Command.INIT_CHANNEL_LIST), ack(Command.START_CHANNEL_LIST) + err])
     stim = Stimulator(TABLE, sinks=[ScienceModeSink("scripted", plan_stimulation(TABLE, PLAN_MAP), armed=True,
@@ -533,7 +534,7 @@ def test_the_pysciencemode_client_drives_the_emulator():
     # packets decode with our CRC and stuffing, and it accepts our Init and acknowledgements
     with RehaStim2Emulator() as emu:
         r = subprocess.run([os.environ["PYSCIENCEMODE_PYTHON"], "-c", _PYSCIENCEMODE_CLIENT, emu.port],
-                           capture_output=True, text=True, timeout=20)
+                           capture_output=True, text=True, timeout=20, check=False)
         assert r.returncode == 0, r.stderr
         assert emu.wait_for(lambda e: "STOP_CHANNEL_LIST" in e.commands())
     assert emu.setups[0].active == (1, 3) and emu.setups[0].main_interval_ms == 50.0
