@@ -27,7 +27,7 @@ import time
 import tty
 
 from .device_limits import REHASTIM2, DeviceLimits
-from .sciencemode import Command, PacketReader, encode_packet, signed
+from .sciencemode import Command, PacketReader, encode_packet
 
 
 @dataclasses.dataclass(frozen=True)
@@ -210,5 +210,4 @@ class RehaStim2Emulator:
         self.close()
 
 
-__all__ = ["ChannelListSetup", "Received", "RehaStim2Emulator", "decode_init_channel_list", "decode_update",
-           "signed"]
+__all__ = ["ChannelListSetup", "Received", "RehaStim2Emulator", "decode_init_channel_list", "decode_update"]

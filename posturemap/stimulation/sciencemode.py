@@ -386,7 +386,9 @@ class ScienceModeSink(Sink):
                     raise DeviceRefused(f"{self.port_path}: {command.name} refused: {result} "
                                         f"({ACK_ERRORS.get(result, 'unknown')})")
                 return
-            if p.command == Command.INIT:
+            # an Init before the channel-list setup is acknowledged is a repeat of the announcement our
+            # InitAck crossed; later it means the device restarted
+            if p.command == Command.INIT and command != Command.INIT_CHANNEL_LIST:
                 raise DeviceRefused(f"{self.port_path}: the device restarted (Init during {command.name})")
         raise DeviceTimeout(f"{self.port_path}: no acknowledgement of {command.name} within "
                             f"{timeout_s or self.ack_timeout_s:g} s")
