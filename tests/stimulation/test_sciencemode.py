@@ -279,6 +279,20 @@ def test_an_error_read_together_with_an_acknowledgement_is_not_lost():
                             Command.STOP_CHANNEL_LIST]
 
 
+def test_a_device_restart_while_stimulating_stops_and_a_crossed_init_does_not():
+    def ack(c):
+        return encode_packet(1, c + 1, b"\x00")
+    init = encode_packet(9, Command.INIT, b"\x01")
+    # an Init repeated before the setup's acknowledgement is the announcement our InitAck crossed: ignored
+    port = ScriptedPort([init + ack(Command.INIT_CHANNEL_LIST), init])
+    stim = Stimulator(TABLE, sinks=[ScienceModeSink("scripted", plan_stimulation(TABLE, PLAN_MAP), armed=True,
+                                                    open_port=lambda p: port)])
+    with pytest.raises(DeviceRefused, match="the device restarted"):
+        stim.step(0.0, None)
+    assert port.written == [Command.INIT_ACK, Command.INIT_CHANNEL_LIST, Command.START_CHANNEL_LIST,
+                            Command.STOP_CHANNEL_LIST]
+
+
 def test_stop_on_an_acknowledgement_timeout():
     with RehaStim2Emulator() as emu:
         t0 = time.monotonic()
