@@ -108,7 +108,7 @@ def test_replay_subcommand_reads_a_log(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("command", ["model", "grid", "fit", "statics", "simulate", "tune", "accel-map", "train",
-                                     "seed000", "trajopt", "export", "view", "reproduce", "replay",
+                                     "seed000", "trajopt", "export", "view", "reproduce", "replay", "live",
                                      "report"])
 def test_every_subcommand_says_what_it_reads_and_writes(command):
     res = subprocess.run([sys.executable, "-m", "posturemap.cli", command, "--help"], capture_output=True, text=True)

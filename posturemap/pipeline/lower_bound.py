@@ -346,12 +346,11 @@ def _ann_efforts(subject_dir: Path, summary: dict, notes: list) -> tuple[dict, d
 
 
 def stage_key(subject_dir: Path, settings: LowerBoundSettings) -> str:
-    subject_dir = Path(subject_dir)
-    ann = subject_dir / "seed000_posture_shift.json"
-    # the upstream results' content, not their keys: the bound's table compares their efforts
+    """The upstream results' content, not their keys: the bound's table compares their efforts."""
     return input_hash(SCHEMA, SCHEMA_VERSION, dataclasses.asdict(settings), to.SCHEMA_VERSION,
-                      (subject_dir / "postures.json").read_text(), content_digest(subject_dir / "protocol_summary.json"),
-                      content_digest(ann))
+                      (Path(subject_dir) / "postures.json").read_text(),
+                      *(content_digest(Path(subject_dir) / f) for f in ("protocol_summary.json",
+                                                                        "seed000_posture_shift.json")))
 
 
 def run_lower_bound_stage(subject_dir, settings: LowerBoundSettings = LowerBoundSettings(), *, scheduler=None,
