@@ -60,6 +60,22 @@ def git_commit(folder: Path) -> str:
         return "unknown (git not available)"
 
 
+def random_seeds(cfg: dict) -> dict:
+    """Every random generator's seed a run uses (each stage derives per-task generators from it and the task's
+    own index, never from the order tasks run in), as the manifest records them."""
+    import inspect
+    from ..feedback.ann import TrainSettings
+    from ..simulation.simulator import SimulationConfig
+    from .seed000 import run_induced_stage, run_regression_stage
+
+    def default(fn):
+        return inspect.signature(fn).parameters["seed"].default
+    return {"posture_grid_random_starts": cfg["grid"]["seed"], "ann_weights_and_data_split": TrainSettings().seed,
+            "seed000_pulse_train_trials": default(run_induced_stage),
+            "seed000_accelerometer_regression": default(run_regression_stage),
+            "simulator_observation_noise": SimulationConfig().seed}
+
+
 def write_manifest(results: Path, cfg: dict, stage_summaries: list[dict], timings: dict, source: Path,
                    stage_compute: dict | None = None) -> Path:
     """``timings_s``: this run's wall times; ``stage_compute_s``: what each stage's current artifact cost to
@@ -67,7 +83,7 @@ def write_manifest(results: Path, cfg: dict, stage_summaries: list[dict], timing
     return atomic_write_json(Path(results) / "manifest.json", {
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "packages": package_versions(), "platform": platform.platform(), "git_commit": git_commit(source),
-        "config": cfg, "config_hash": config_hash(cfg),
+        "config": cfg, "config_hash": config_hash(cfg), "seeds": random_seeds(cfg),
         "models": {s["out"]: s.get("model_hash") for s in stage_summaries},
         "timings_s": timings, "stage_compute_s": stage_compute or {},
         "stage_compute_total_s": float(sum((stage_compute or {}).values()))})

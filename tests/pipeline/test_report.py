@@ -110,3 +110,12 @@ def test_console_summary_names_the_report_and_the_headline_rows(tmp_path):
     assert "2.1 min" in text and str((tmp_path / "REPORT.html").resolve()) in text
     assert "posture follower vs baseline (mean of 5 shifts): ours +12 %, paper -34 %" in text
     assert "something else" not in text and len(text.splitlines()) == 3
+
+
+def test_the_manifest_records_every_seed():
+    from posturemap.pipeline.report import random_seeds
+    from posturemap.pipeline.settings import load_config
+    cfg = load_config("audu2014")
+    seeds = random_seeds(cfg)
+    assert seeds["posture_grid_random_starts"] == cfg["grid"]["seed"]
+    assert all(isinstance(v, int) for v in seeds.values()) and len(seeds) == 5
