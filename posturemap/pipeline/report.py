@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import importlib.metadata as md
+import os
 import platform
 import subprocess
 from pathlib import Path
@@ -83,6 +84,7 @@ def write_manifest(results: Path, cfg: dict, stage_summaries: list[dict], timing
     return atomic_write_json(Path(results) / "manifest.json", {
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "packages": package_versions(), "platform": platform.platform(), "git_commit": git_commit(source),
+        "blas_kernels": os.environ.get("OPENBLAS_CORETYPE", "chosen by OpenBLAS for this CPU"),
         "config": cfg, "config_hash": config_hash(cfg), "seeds": random_seeds(cfg),
         "models": {s["out"]: s.get("model_hash") for s in stage_summaries},
         "timings_s": timings, "stage_compute_s": stage_compute or {},
