@@ -2,7 +2,7 @@
 
 :func:`safety_c_sources` (default prefix ``pm_safety``) writes the
 :class:`posturemap.stimulation.stimulator.Stimulator` frame step in C99 (only <math.h> and
-<stddef.h>), with one Stimulator's channel limits, baseline pattern, per-channel rate limit (µs/s),
+<stddef.h>, <stdint.h>, <string.h>), with one Stimulator's channel limits, baseline pattern, per-channel rate limit (µs/s),
 nominal frame period, largest trusted frame gap, watchdog timeout and missing-update mode embedded as
 round-trip-exact literals.  A state struct
 (last output, last good frame time, stimulator time since the last valid command, ...) and
@@ -10,8 +10,8 @@ round-trip-exact literals.  A state struct
 timestamp) apply the Stimulator's order and flags: the time rule (a frame time not finite, not after the
 last good one or a jump beyond the largest trusted gap -> BAD_TIME, one nominal frame; re-sync after two
 agreeing frames), validity (NULL -> MISSING_UPDATE, NaN/inf -> NAN_INPUT, stale stamp -> STALE_INPUT; all
-target the baseline), watchdog on stimulator time, clip, rate limit (µs/s over min(dt, frame period)),
-clip.  Every call makes a frame: no time is refused (schema v2; v1 refused a bad frame time with
+target the baseline), watchdog on stimulator time, clip, rate limit (µs/s over min(dt, frame period); a bad-time frame only toward the baseline, by
+``Stimulator.bad_time_step_s``), clip.  Every call makes a frame: no time is refused (schema v2; v1 refused a bad frame time with
 ERR_TIME and then latched after a forward glitch).  The flag bits are
 :class:`posturemap.stimulation.stimulator.Flag`'s (the controller's FLAG_NAN_INPUT = 1 =
 Flag.NAN_INPUT).  The harness (:func:`safety_harness_source`) replays a command sequence
@@ -26,10 +26,10 @@ import numpy as np
 
 from ..infra.artifacts import canonical_checksum
 from ..stimulation.stimulator import _TIME_SLACK_S, Flag, Stimulator
-from .c_common import c_double, c_names, check_prefix
+from .c_common import c_double, c_names, check_prefix, fast_math_guard
 
 SAFETY_SCHEMA = "posturemap.safety_layer"
-SAFETY_SCHEMA_VERSION = 2   # v2: rate limit in us/s, the time rule (BAD_TIME), no ERR_TIME
+SAFETY_SCHEMA_VERSION = 3   # v3: bad-time frames move toward the baseline by bad_time_step_s only; no fast math
 SAFETY_ERR_ARG = -2       # pm_safety_step: NULL state or output (the only error: every other call makes a frame)
 REC_MISSING, REC_COMMAND, REC_STAMPED = 0, 1, 2      # record kinds of :func:`safety_records`
 
@@ -42,6 +42,7 @@ def safety_payload(stim: Stimulator) -> dict:
             "channels": list(stim.table.names), "pw_min_us": stim.pw_min.tolist(), "pw_max_us": stim.pw_max.tolist(),
             "baseline_us": stim.baseline.tolist(), "rate_limit_us_per_s": stim.rate_limit_us_per_s.tolist(),
             "frame_period_s": stim.frame_period_s, "max_frame_gap_s": stim.max_frame_gap_s,
+            "bad_time_step_s": stim.bad_time_step_s,
             "watchdog_timeout_s": stim.watchdog_timeout_s, "time_slack_s": _TIME_SLACK_S,
             "on_missing": stim.on_missing, "flags": {f.name: int(f.value) for f in Flag if f.value}}
 
@@ -56,7 +57,12 @@ def check_safety_matches(export, stim: Stimulator) -> None:
 
 
 def safety_c_sources(stim: Stimulator, prefix: str = "pm_safety") -> dict:
-    """``{"<prefix>.h": text, "<prefix>.c": text}``: ``stim``'s safety step in dependency-free C99."""
+    """``{"<prefix>.h": text, "<prefix>.c": text}``: ``stim``'s safety step in dependency-free C99.
+
+    The NaN / inf tests look at the bit pattern (exponent all ones), so no floating-point flag can remove
+    them, and the ``.c`` refuses to compile under ``-ffast-math`` / ``-Ofast`` / ``-ffinite-math-only``
+    (``#error``): those let the compiler assume no NaN exists and reassociate, so the frames would no longer
+    be the Python Stimulator's bit for bit."""
     check_prefix(prefix)
     payload = safety_payload(stim)
     names = c_names(payload["channels"])
@@ -76,7 +82,7 @@ def safety_c_sources(stim: Stimulator, prefix: str = "pm_safety") -> dict:
  * clock (the contract's time); cmd_t only decides staleness.  Every frame, in this order:
  *  0. time: t is good if finite and 0 < t - T <= G (T: the last good t; with none yet any finite t is good, dt = P):
  *     dt = t - T.  Otherwise (NaN, inf, repeated, backwards, a jump beyond G) -> BAD_TIME: cmd not looked at,
- *     target = baseline, dt = P, T unchanged (a glitch never moves the clock).  Re-sync: a bad finite t = C
+ *     target = baseline, dt = P for the watchdog, T unchanged (a glitch never moves the clock).  Re-sync: a bad finite t = C
  *     followed at once by 0 < t - C <= G is good with dt = t - C, T = t, and the watchdog fires until a valid
  *     command arrives (the time since the last one is unknown).  The watchdog counts the sum of dt.
  *  1. validity: cmd NULL -> MISSING_UPDATE; any NaN/inf -> NAN_INPUT; with a timestamp (_step_stamped)
@@ -85,13 +91,17 @@ def safety_c_sources(stim: Stimulator, prefix: str = "pm_safety") -> dict:
  *  2. watchdog: no valid command for more than the timeout of stimulator time (counted from the first frame)
  *     -> WATCHDOG, target = baseline.
  *  3. target clipped to [pw_min, pw_max] per channel (CLIPPED_LOW, CLIPPED_HIGH).
- *  4. rate limit: each channel moves at most rate * min(dt, P) toward the target (RATE_LIMITED),
- *     fall-backs to baseline included; the state starts at the baseline.
+ *  4. rate limit: each channel moves at most rate * h toward the target (RATE_LIMITED), fall-backs to
+ *     baseline included; h = min(dt, P) on a good frame; on a BAD_TIME frame (no time known to have passed)
+ *     h = B = {c_double(stim.bad_time_step_s)} s = P min(1, P / timeout), toward the baseline only: one nominal
+ *     frame's step per watchdog timeout's worth of frames.  The state starts at the baseline.
  *  5. clipped to [pw_min, pw_max] again (safety bounds always win).
  * A controller whose input was NaN/inf (its FLAG_NAN_INPUT) should pass a NaN command: the frame is
  * then flagged NAN_INPUT and the baseline targeted, as in Python.
  * Returns 0 (out = the frame's pulse widths, *flags its flags) for every t, or {P}_ERR_ARG for a NULL state
- * or out (flags may be NULL). */
+ * or out (flags may be NULL).
+ * NaN / inf are recognised by their bit pattern; {prefix}.c refuses to compile under -ffast-math, -Ofast or
+ * -ffinite-math-only (#error). */
 #ifndef {P}_H
 #define {P}_H
 #define {P}_N_CHANNELS {n}
@@ -103,6 +113,7 @@ typedef struct {{
     double last_t;                  /* the last good frame time T, s (have_last) */
     double cand_t;                  /* the previous frame's time if finite and refused, s (have_cand) */
     double since_valid_s;           /* stimulator time since the last valid command or the first frame, s */
+    int since_unknown;              /* after a re-sync: that time is unknown (the watchdog fires) */
     unsigned long seq;              /* sequence number of the next frame (wraps at 2^32) */
     int started;                    /* 0 before the first frame */
     int have_last;                  /* a good frame time has been seen */
@@ -117,6 +128,7 @@ extern const double {prefix}_rate_limit_us_per_s[{P}_N_CHANNELS];
 extern const double {prefix}_watchdog_timeout_s;
 extern const double {prefix}_frame_period_s;
 extern const double {prefix}_max_frame_gap_s;
+extern const double {prefix}_bad_time_step_s;
 extern const char {prefix}_checksum[];
 void {prefix}_init({prefix}_state *s);
 int {prefix}_step({prefix}_state *s, double t, const double *cmd, double out[{P}_N_CHANNELS], unsigned *flags);
@@ -127,9 +139,11 @@ int {prefix}_step_stamped({prefix}_state *s, double t, const double *cmd, double
     hold_branch = (f"    if (f == {P}_FLAG_MISSING_UPDATE && s->have_valid) target = s->held_us;   /* hold */\n"
                    if hold else "")
     src = f"""/* {prefix}.c -- generated by posturemap.export_c; see {prefix}.h.
- * C99, needs only <math.h> and <stddef.h>. */
-#include <math.h>
+ * C99, needs only <math.h>, <stddef.h>, <stdint.h> and <string.h>. */
+{fast_math_guard(prefix + ".c")}#include <math.h>
 #include <stddef.h>
+#include <stdint.h>
+#include <string.h>
 #include "{prefix}.h"
 
 enum {{ N = {P}_N_CHANNELS }};
@@ -141,11 +155,22 @@ const double {prefix}_rate_limit_us_per_s[N] = {{{', '.join(map(c_double, stim.r
 const double {prefix}_watchdog_timeout_s = {c_double(stim.watchdog_timeout_s)};
 const double {prefix}_frame_period_s = {c_double(stim.frame_period_s)};
 const double {prefix}_max_frame_gap_s = {c_double(stim.max_frame_gap_s)};
+const double {prefix}_bad_time_step_s = {c_double(stim.bad_time_step_s)};
 const char {prefix}_checksum[] = "{checksum}";
 static const double WATCHDOG_LIMIT = {c_double(stim.watchdog_timeout_s + _TIME_SLACK_S)};   /* timeout + slack, s */
 static const double SLACK = {c_double(_TIME_SLACK_S)};   /* s: so that 3 x 0.05 s counts as not more than 0.15 s */
 
 static double clip(double v, double lo, double hi) {{ return v < lo ? lo : (v > hi ? hi : v); }}
+
+/* finite_bits: the exponent bits are not all ones (NaN, inf).  A bit test, not isfinite(): no floating-point
+ * flag lets the compiler assume it away.  (IEEE 754 binary64 doubles, the integers' byte order.) */
+typedef char double_is_64_bits[sizeof(double) == sizeof(uint64_t) ? 1 : -1];
+static int finite_bits(double x)
+{{
+    uint64_t u;
+    memcpy(&u, &x, sizeof u);
+    return (u & UINT64_C(0x7FF0000000000000)) != UINT64_C(0x7FF0000000000000);
+}}
 
 void {prefix}_init({prefix}_state *s)
 {{
@@ -155,6 +180,7 @@ void {prefix}_init({prefix}_state *s)
     s->last_t = 0.0;
     s->cand_t = 0.0;
     s->since_valid_s = 0.0;
+    s->since_unknown = 0;
     s->seq = 0ul;
     s->started = 0;
     s->have_last = 0;
@@ -169,7 +195,7 @@ static double tick({prefix}_state *s, double t, unsigned *f)
     const int had_cand = s->have_cand;
     double dt;
     s->have_cand = 0;
-    if (!isfinite(t)) {{ *f = {P}_FLAG_BAD_TIME; return period; }}
+    if (!finite_bits(t)) {{ *f = {P}_FLAG_BAD_TIME; return period; }}
     if (!s->have_last) {{ s->have_last = 1; s->last_t = t; return period; }}
     dt = t - s->last_t;
     if (!(dt > 0.0 && dt <= gap)) {{
@@ -180,7 +206,7 @@ static double tick({prefix}_state *s, double t, unsigned *f)
             *f = {P}_FLAG_BAD_TIME;
             return period;
         }}
-        s->since_valid_s = INFINITY;    /* re-synced: the time since the last valid command is unknown */
+        s->since_unknown = 1;           /* re-synced: the time since the last valid command is unknown */
     }}
     s->last_t = t;
     return dt;
@@ -202,21 +228,22 @@ static int safety_step({prefix}_state *s, double t, const double *cmd, int stamp
     if (f == 0u) {{
         if (cmd == NULL) f = {P}_FLAG_MISSING_UPDATE;
         else {{
-            for (i = 0; i < N; ++i) if (!isfinite(cmd[i])) {{ f = {P}_FLAG_NAN_INPUT; break; }}
-            if (f == 0u && stamped && (!isfinite(cmd_t) || t - cmd_t > WATCHDOG_LIMIT || cmd_t > t + SLACK))
+            for (i = 0; i < N; ++i) if (!finite_bits(cmd[i])) {{ f = {P}_FLAG_NAN_INPUT; break; }}
+            if (f == 0u && stamped && (!finite_bits(cmd_t) || t - cmd_t > WATCHDOG_LIMIT || cmd_t > t + SLACK))
                 f = {P}_FLAG_STALE_INPUT;
         }}
         if (f == 0u) {{
             for (i = 0; i < N; ++i) s->held_us[i] = cmd[i];      /* a copy: cmd may alias out */
             s->since_valid_s = 0.0;
+            s->since_unknown = 0;
             s->have_valid = 1;
             target = s->held_us;
         }}
     }}
 {hold_branch}    /* 2. watchdog */
-    if (s->since_valid_s > WATCHDOG_LIMIT) {{ f |= {P}_FLAG_WATCHDOG; target = {prefix}_baseline_us; }}
-    /* 3.-5. clip, rate limit over min(dt, P), clip */
-    h = dt < {prefix}_frame_period_s ? dt : {prefix}_frame_period_s;
+    if (s->since_unknown || s->since_valid_s > WATCHDOG_LIMIT) {{ f |= {P}_FLAG_WATCHDOG; target = {prefix}_baseline_us; }}
+    /* 3.-5. clip, rate limit over h, clip (a BAD_TIME frame targets the baseline: it moves only toward it) */
+    h = (f & {P}_FLAG_BAD_TIME) ? {prefix}_bad_time_step_s : (dt < {prefix}_frame_period_s ? dt : {prefix}_frame_period_s);
     for (i = 0; i < N; ++i) {{
         double lo = {prefix}_pw_min_us[i], hi = {prefix}_pw_max_us[i], lim = {prefix}_rate_limit_us_per_s[i] * h;
         double v = target[i], d;

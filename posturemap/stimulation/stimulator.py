@@ -26,16 +26,27 @@ Every frame gets an *elapsed time* ``dt``:
 
 *Stimulator time* is the sum of the frames' ``dt``; the watchdog counts it
 (bad-time frames count one nominal frame each, so a stream of bad times trips
-the watchdog too).  The rate limit uses ``min(dt, frame_period_s)``: a channel
-moves at most ``rate_limit_us_per_s * min(dt, frame_period_s)`` per frame --
-never faster than the rate per second of stimulator time, and a long gap never
-allows more than one nominal frame's step (our choice: no jump after a pause).
+the watchdog too).
+
+*Rate-limit time* ``h`` is what the rate limit may use: on a good frame
+``h = min(dt, frame_period_s)`` (a long gap never allows more than one nominal
+frame's step: no jump after a pause); a channel moves at most
+``rate_limit_us_per_s * h`` per frame.  On a bad-time frame no time is known to
+have passed, so it would get ``h = 0``; the one bounded exception keeps a stuck
+clock from holding stimulation forever: a bad-time frame (whose target is the
+baseline) moves toward the baseline by ``h = bad_time_step_s =
+frame_period_s * min(1, frame_period_s / watchdog_timeout_s)`` -- one nominal
+frame's step per watchdog timeout's worth of frames (defaults: 1/3 of a nominal
+frame, 16.7 µs at 1000 µs/s), never more than one nominal frame per frame.
+The first frame (no earlier time) moves at most one nominal frame from the
+baseline the stimulator starts at.
 
 Safety layer (:class:`Stimulator`), applied to every frame, in this order:
 
 0. *Time* (above): a bad frame time -> BAD_TIME, baseline targeted.
-1. *Validity.*  A command that is missing (``None``), of the wrong shape, holds
-   NaN/inf, has a ``command_t`` that is not a real number (a string, a list, an
+1. *Validity.*  A command that is missing (``None``), not an array of real
+   numbers (strings, bools -- ``True`` is not 1 µs --, objects, ints too large
+   for a double: BAD_INPUT), of the wrong shape, holds NaN/inf, has a ``command_t`` that is not a real number (a string, a list, an
    object, a bool), or is stale (its ``command_t`` older than the watchdog
    timeout, in the future -- the clocks disagree -- or not finite) is not used:
    the target becomes the safe baseline pattern (default: each channel's
@@ -51,8 +62,8 @@ Safety layer (:class:`Stimulator`), applied to every frame, in this order:
    20 Hz whether or not the controller delivers.
 3. *Bounds.*  The target is clipped to [pw_min, pw_max] per channel
    (CLIPPED_LOW, CLIPPED_HIGH).
-4. *Rate limit.*  Each channel moves at most ``rate_limit_us_per_s *
-   min(dt, frame_period_s)`` toward the target (RATE_LIMITED), falls back to
+4. *Rate limit.*  Each channel moves at most ``rate_limit_us_per_s * h``
+   (the rate-limit time above) toward the target (RATE_LIMITED), falls back to
    baseline included (a jump is itself a perturbation; baseline is reached at
    the rate limit).
 5. *Bounds again* (safety bounds always win).  Since the previous output and
@@ -88,6 +99,11 @@ DEFAULT_RATE_LIMIT_US = 50.0              # per 50-ms frame: full 0-250 us range
 DEFAULT_RATE_LIMIT_US_PER_S = DEFAULT_RATE_LIMIT_US / DEFAULT_FRAME_PERIOD_S     # = 1000 us/s, the same rate
 DEFAULT_WATCHDOG_S = 0.15                 # three missed 20-Hz updates
 DEFAULT_MAX_FRAME_GAP_S = 1.0             # longest trusted step of the frame clock: 20 frames (our choice)
+# Upper bounds of the constructor's times (our choice): beyond them the watchdog or the time rule no longer guards
+# (a watchdog of 1e308 s never fires).  2 s = 40 missed 20-Hz updates; a 1-s frame is a 1-Hz stimulator.
+MAX_WATCHDOG_S = 2.0
+MAX_FRAME_PERIOD_S = 1.0
+MAX_FRAME_GAP_S = 60.0
 _TIME_SLACK_S = 1e-9                      # so that 3 * 0.05 s counts as "not more than 0.15 s"
 
 
@@ -124,11 +140,43 @@ def _real(x):
         return None
 
 
-def _seconds(value, name) -> float:
+def _seconds(value, name, most) -> float:
     v = _real(value)
-    if v is None or not 0 < v < math.inf:
-        raise ValueError(f"{name} must be a positive number of seconds, got {value!r}")
+    if v is None or not 0 < v <= most:
+        raise ValueError(f"{name} must be a number of seconds in (0, {most:g}], got {value!r}")
     return v
+
+
+def _is_real(x) -> bool:
+    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
+
+
+def _real_array(value):
+    """``value`` as a float array if it is a real number or an array / sequence of real numbers, else None.
+
+    Strings (``"200"``), bools (``True`` is not 1 µs), objects and ints too large for a double are not real
+    numbers here: numpy would convert the first three silently."""
+    if isinstance(value, (list, tuple)):
+        if not all(map(_is_real, value)):
+            return None
+        items = value
+    else:
+        if isinstance(value, (str, bytes)):
+            return None
+        try:
+            arr = np.asarray(value)
+        except (TypeError, ValueError, OverflowError):
+            return None
+        kind = arr.dtype.kind
+        if kind in "fiu":
+            return arr.astype(float)
+        if kind != "O" or not all(map(_is_real, arr.ravel().tolist())):
+            return None
+        items = arr
+    try:
+        return np.array(items, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        return None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -163,29 +211,33 @@ class Stimulator:
         self.table = table
         n = len(table)
         self.pw_min, self.pw_max = table.pw_min, table.pw_max
-        base = self.pw_min.copy() if baseline_pw_us is None else np.array(baseline_pw_us, dtype=float)
-        if base.shape != (n,) or not np.all(np.isfinite(base)):
+        base = self.pw_min.copy() if baseline_pw_us is None else _real_array(baseline_pw_us)
+        if base is None or base.shape != (n,) or not np.all(np.isfinite(base)):
             raise ValueError(f"baseline_pw_us must be {n} finite pulse widths (µs), got {baseline_pw_us!r}")
         bad = [c.name for c, b in zip(table.channels, base) if not (c.pw_min_us <= b <= c.pw_max_us)]
         if bad:
             raise ValueError(f"baseline pulse width outside [pw_min, pw_max] on channel(s) {bad}")
-        self.frame_period_s = _seconds(frame_period_s, "frame_period_s")
-        self.max_frame_gap_s = _seconds(max_frame_gap_s, "max_frame_gap_s")
+        self.frame_period_s = _seconds(frame_period_s, "frame_period_s", MAX_FRAME_PERIOD_S)
+        self.max_frame_gap_s = _seconds(max_frame_gap_s, "max_frame_gap_s", MAX_FRAME_GAP_S)
         if self.max_frame_gap_s < self.frame_period_s:
             raise ValueError(f"max_frame_gap_s ({max_frame_gap_s}) must be at least frame_period_s "
                              f"({frame_period_s}): nominal frames would all be refused")
         if rate_limit_us_per_frame is not None and rate_limit_us_per_s is not None:
             raise ValueError("give rate_limit_us_per_s or rate_limit_us_per_frame, not both")
         if rate_limit_us_per_frame is not None:
-            given, name = rate_limit_us_per_frame, "rate_limit_us_per_frame"
-            rate = np.asarray(rate_limit_us_per_frame, dtype=float) / self.frame_period_s
+            given, name, per = rate_limit_us_per_frame, "rate_limit_us_per_frame", self.frame_period_s
         else:
             given = DEFAULT_RATE_LIMIT_US_PER_S if rate_limit_us_per_s is None else rate_limit_us_per_s
-            name, rate = "rate_limit_us_per_s", np.asarray(given, dtype=float)
-        rate = np.broadcast_to(rate, (n,)).copy()
+            name, per = "rate_limit_us_per_s", 1.0
+        rate = _real_array(given)
+        if rate is None or rate.ndim > 1 or rate.size not in (1, n):
+            raise ValueError(f"{name} must be one positive number or {n} (one per channel), got {given!r}")
+        rate = np.broadcast_to(rate / per, (n,)).copy()
         if not np.all(np.isfinite(rate)) or np.any(rate <= 0):
             raise ValueError(f"{name} must be positive and finite, got {given!r}")
-        self.watchdog_timeout_s = _seconds(watchdog_timeout_s, "watchdog_timeout_s")
+        self.watchdog_timeout_s = _seconds(watchdog_timeout_s, "watchdog_timeout_s", MAX_WATCHDOG_S)
+        # the bounded exception of the rate limit on a bad-time frame (module docstring)
+        self.bad_time_step_s = self.frame_period_s * min(1.0, self.frame_period_s / self.watchdog_timeout_s)
         if on_missing not in ("baseline", "hold"):
             raise ValueError(f"on_missing must be 'baseline' or 'hold', got {on_missing!r}")
         self.baseline, self.rate_limit_us_per_s, self.on_missing = base, rate, on_missing
@@ -235,11 +287,8 @@ class Stimulator:
         """The usable command (clipped later) or None, and the flags (an int) explaining a refusal."""
         if command is None:
             return None, _MISSING
-        try:
-            cmd = np.array(command, dtype=float)
-        except (TypeError, ValueError, OverflowError):
-            return None, _BAD
-        if cmd.shape != self._pw.shape:
+        cmd = _real_array(command)
+        if cmd is None or cmd.shape != self._pw.shape:
             return None, _BAD
         if not np.isfinite(cmd).all():
             return None, _NAN
@@ -276,7 +325,8 @@ class Stimulator:
             target = self.baseline
         # (ufuncs and int flags, one Flag at the end: this is the hot path)
         lo, hi = self.pw_min, self.pw_max
-        step = self.rate_limit_us_per_s * (dt if dt < self.frame_period_s else self.frame_period_s)
+        h = self.bad_time_step_s if flags & _BAD_TIME else (dt if dt < self.frame_period_s else self.frame_period_s)
+        step = self.rate_limit_us_per_s * h
         if (target < lo).any():
             flags |= _CLIPPED_LOW
         if (target > hi).any():

@@ -65,3 +65,12 @@ def test_compiled_c_agrees_with_python(which, follower, ann, nat, act_map, tmp_p
         low = e.pw_min < e.threshold
         at_min = c_pw[:, low] == e.pw_min[low]
         assert np.all(at_min | (c_pw[:, low] >= e.threshold[low])) and at_min[:, ~idle[low]].any()
+
+
+@needs_gcc
+@pytest.mark.parametrize("flags", [("-O2", "-std=c99", "-ffast-math"), ("-Ofast", "-std=c99")], ids=["ffast-math", "Ofast"])
+def test_compiled_controllers_refuse_fast_math(flags, follower, ann, tmp_path):
+    """Fast math would let the compiler drop the controllers' isfinite checks (NaN inputs counted as valid)."""
+    for e, prefix in [(follower, "pm_follower"), (ann, "pm_accfb")]:
+        with pytest.raises(RuntimeError, match="refuses -ffast-math"):
+            build_harness(e, tmp_path, prefix, flags=flags)

@@ -12,9 +12,10 @@ from posturemap.infra.artifacts import canonical_checksum
 from posturemap.stimulation import Flag, Stimulator
 
 from tests.export.helpers import needs_gcc
-from tests.stimulation.time_oracle import REFUSED, expected_watchdog, time_rule
+from tests.stimulation.time_oracle import REFUSED, expected_watchdog, rate_time, time_rule
 
 N_FRAMES = 100_000
+FAST_MATH_FLAGS = [("-O2", "-std=c99", "-ffast-math"), ("-Ofast", "-std=c99"), ("-O2", "-std=c99", "-ffinite-math-only")]
 SPECIAL_PW = [np.nan, np.inf, -np.inf, 1e300, -1e308, 5e-324, -0.0, 250.0 + 1e-9, -1e-300]
 GLITCH_S = 1e9                                # a clock glitch: a frame stamped far in the future
 
@@ -77,12 +78,13 @@ def _safety_configs(nat):
 
 
 def check_frames_keep_the_contract(stim, t, flags, pw):
-    """The contract on the frames themselves (C or Python): limits; per frame at most rate * min(dt, P);
+    """The contract on the frames themselves (C or Python): limits; per frame at most rate * h (min(dt, P) on a
+    good frame, P min(1, P / timeout) toward the baseline on a bad-time frame);
     BAD_TIME exactly on the bad frame times; WATCHDOG exactly when the stimulator time since the last valid
     command exceeds the timeout (:mod:`tests.stimulation.time_oracle`)."""
     verdicts = time_rule(t, stim.frame_period_s, stim.max_frame_gap_s)
     bad = np.array([v[0] for v in verdicts])
-    h = np.minimum([v[1] for v in verdicts], stim.frame_period_s)
+    h = np.array(rate_time(verdicts, stim.frame_period_s, stim.watchdog_timeout_s))
     assert np.array_equal((flags & Flag.BAD_TIME) != 0, bad)
     assert np.all((pw >= stim.pw_min) & (pw <= stim.pw_max))
     step = np.abs(np.diff(np.vstack([stim.baseline, pw]), axis=0))
@@ -94,13 +96,16 @@ def check_frames_keep_the_contract(stim, t, flags, pw):
 
 
 @needs_gcc
-@pytest.mark.parametrize("config", ["default", "hold"])
-def test_compiled_safety_layer_agrees_with_stimulator(config, nat, tmp_path):
+@pytest.mark.parametrize("config, flags", [("default", ("-O2", "-std=c99")), ("hold", ("-O2", "-std=c99")),
+                                           ("default", ("-O3", "-march=native", "-std=c99"))],
+                         ids=["default", "hold", "default-O3-native"])
+def test_compiled_safety_layer_agrees_with_stimulator(config, flags, nat, tmp_path):
     stim = _safety_configs(nat)[config]
-    exe = build_safety_harness(stim, tmp_path, "pm_safety")
+    exe = build_safety_harness(stim, tmp_path, "pm_safety", flags=flags)
     assert build_safety_harness.last_warnings == ""            # -std=c99 -Wall -Wextra -pedantic: clean
     src = (tmp_path / "pm_safety.c").read_text()
-    assert re.findall(r"#include\s*(\S+)", src) == ["<math.h>", "<stddef.h>", '"pm_safety.h"']
+    assert re.findall(r"#include\s*(\S+)", src) == ["<math.h>", "<stddef.h>", "<stdint.h>", "<string.h>",
+                                                     '"pm_safety.h"']
     rec = _hostile_sequence(stim, N_FRAMES, *((17, 0.0) if config == "default" else (18, 1234.5)))
     c_seq, c_rc, c_flags, c_pw = run_safety_harness(exe, rec, len(nat), tmp_path)
     p_seq, p_rc, p_flags, p_pw = stimulator_reference(stim, rec)
@@ -139,6 +144,33 @@ def test_compiled_safety_layer_agrees_with_stimulator(config, nat, tmp_path):
     assert np.all(dist[bad & ~wd] <= before[bad & ~wd] + 1e-12)
 
 
+@needs_gcc
+@pytest.mark.parametrize("flags", FAST_MATH_FLAGS, ids=["ffast-math", "Ofast", "ffinite-math-only"])
+def test_compiled_safety_layer_refuses_fast_math(flags, nat, tmp_path):
+    """Under -ffast-math the compiler may assume no NaN: the NaN checks vanish (on v2: 8,326 flag disagreements
+    in 1e5 frames, 250 us apart).  The generated C refuses to compile."""
+    with pytest.raises(RuntimeError, match="refuses -ffast-math"):
+        build_safety_harness(Stimulator(nat), tmp_path, "pm_safety", flags=flags)
+
+
+@needs_gcc
+def test_compiled_safety_nan_checks_survive_fast_math_by_their_bit_pattern(nat, tmp_path):
+    """Defence in depth, if the refusal is defeated (the macros undefined): the NaN / inf tests read the bit
+    pattern, so NaN commands, NaN frame times and NaN stamps are still refused and the watchdog still fires
+    -- every refusal flag as in Python, and the output within the limits."""
+    stim = _safety_configs(nat)["default"]
+    flags = ("-O2", "-std=c99", "-ffast-math", "-U__FAST_MATH__", "-U__FINITE_MATH_ONLY__", "-Wno-builtin-macro-redefined")
+    exe = build_safety_harness(stim, tmp_path, "pm_safety", flags=flags)
+    rec = _hostile_sequence(stim, 20_000, 19)
+    _, _, c_flags, c_pw = run_safety_harness(exe, rec, len(nat), tmp_path)
+    _, _, p_flags, p_pw = stimulator_reference(stim, rec)
+    safety = int(Flag.NAN_INPUT | Flag.MISSING_UPDATE | Flag.WATCHDOG | Flag.STALE_INPUT | Flag.BAD_TIME)
+    assert np.array_equal(c_flags & safety, p_flags & safety)
+    assert np.count_nonzero(c_flags & Flag.NAN_INPUT) > 100
+    assert np.all((c_pw >= stim.pw_min) & (c_pw <= stim.pw_max))
+    assert np.max(np.abs(c_pw - p_pw)) < 1e-6
+
+
 def test_safety_sources_embed_the_stimulator(nat):
     stim = _safety_configs(nat)["hold"]
     src = safety_c_sources(stim, "pm_safety")
@@ -152,7 +184,9 @@ def test_safety_sources_embed_the_stimulator(nat):
         m = re.search(rf"const double pm_safety_{name}\[N\] = \{{([^}}]*)\}}", c)
         assert [float(v) for v in m.group(1).split(",")] == list(values), name      # round-trip exact
     payload = safety_payload(stim)
-    assert payload["schema_version"] == SAFETY_SCHEMA_VERSION == 2       # v2: us/s rate limit, the time rule
+    assert payload["schema_version"] == SAFETY_SCHEMA_VERSION == 3       # v3: bad-time frames' bounded step
+    assert payload["bad_time_step_s"] == stim.bad_time_step_s == 0.04 * 0.04 / 0.1
+    assert f"const double pm_safety_bad_time_step_s = {stim.bad_time_step_s!r};" in c
     assert (payload["frame_period_s"], payload["max_frame_gap_s"]) == (0.04, 0.5)
     assert "const double pm_safety_frame_period_s = 0.04;" in c and "const double pm_safety_max_frame_gap_s = 0.5;" in c
     assert "ERR_TIME" not in h + c and "rate_limit_us_per_frame" not in payload

@@ -51,9 +51,50 @@ def test_construction_is_validated(nat):
     with pytest.raises(ValueError, match="not both"):
         Stimulator(nat, rate_limit_us_per_s=1000.0, rate_limit_us_per_frame=50.0)
     for kw in ({"frame_period_s": 0.0}, {"frame_period_s": True}, {"max_frame_gap_s": float("inf")},
-               {"max_frame_gap_s": 0.01}):
+               {"max_frame_gap_s": 0.01}, {"frame_period_s": 5.0}, {"max_frame_gap_s": 1e300}):
         with pytest.raises(ValueError, match="frame"):
             Stimulator(nat, **kw)
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"watchdog_timeout_s": 1e308}, "watchdog"),             # finite, but a watchdog that never fires
+    ({"watchdog_timeout_s": "0.15"}, "watchdog"),
+    ({"rate_limit_us_per_s": "1000"}, "rate_limit_us_per_s"),
+    ({"rate_limit_us_per_s": ["1000"] * 22}, "rate_limit_us_per_s"),
+    ({"rate_limit_us_per_s": [True] * 22}, "rate_limit_us_per_s"),
+    ({"rate_limit_us_per_s": [1000.0] * 3}, "rate_limit_us_per_s"),
+    ({"rate_limit_us_per_frame": "50"}, "rate_limit_us_per_frame"),
+    ({"baseline_pw_us": ["150"] * 22}, "baseline"),
+], ids=["watchdog-1e308", "watchdog-str", "rate-str", "rate-strs", "rate-bools", "rate-len", "per-frame-str",
+        "baseline-strs"])
+def test_constructor_refuses_unusable_numbers(nat, kw, match):
+    with pytest.raises(ValueError, match=match):
+        Stimulator(nat, **kw)
+
+
+@pytest.mark.parametrize("cmd", [["200"] * 22, np.array(["200"] * 22, dtype=object), np.array(["200"] * 22),
+                                 [True] * 22, np.ones(22, dtype=bool), [200.0] * 21 + [True],
+                                 np.full(22, 200 + 0j), [10**400] * 22, [[200.0]] * 22, {"RGS": 200.0}],
+                         ids=["strs", "object-strs", "str-array", "bools", "bool-array", "one-bool", "complex",
+                              "huge-int", "nested", "dict"])
+def test_commands_that_are_not_real_numbers_are_bad_input(nat, cmd):
+    """``step(0.5, ["200"] * 22)`` must not drive 200 us, nor ``[True] * 22`` 1 us: BAD_INPUT, baseline."""
+    stim = Stimulator(nat, rate_limit_us_per_s=1e6)
+    stim.step(0.0, nat.pw_min)
+    f = stim.step(0.05, cmd)
+    assert f.flags == Flag.BAD_INPUT, f.flags
+    np.testing.assert_array_equal(f.pulse_widths_us, nat.pw_min)
+
+
+@pytest.mark.parametrize("cmd", [[200] * 22, np.full(22, 200, dtype=np.int16), np.full(22, 200.0, dtype=object),
+                                 tuple([np.float32(200.0)] * 22), np.full(22, 200, dtype=np.uint8)],
+                         ids=["ints", "int16", "object-floats", "float32s", "uint8"])
+def test_commands_of_real_numbers_of_any_type_are_used(nat, cmd):
+    stim = Stimulator(nat, rate_limit_us_per_s=1e6)
+    stim.step(0.0, nat.pw_min)
+    f = stim.step(0.05, cmd)
+    assert f.flags & ~(Flag.CLIPPED_LOW | Flag.CLIPPED_HIGH | Flag.RATE_LIMITED) == Flag.NONE
+    np.testing.assert_array_equal(f.pulse_widths_us, np.clip(200.0, nat.pw_min, nat.pw_max))
 
 
 def test_rate_limit_and_bounds(nat):
@@ -124,11 +165,12 @@ def test_a_clock_glitch_does_not_latch_the_output(nat):
     assert stim.pulse_widths_us.tolist() == cmd.tolist()
     f, pw = _at(stim, 1e9, cmd)
     assert f.flags == BAD_TIME_TARGETS and f.t == 1e9
-    np.testing.assert_allclose(np.abs(cmd - pw), np.minimum(cmd - nat.pw_min, 50.0))   # one frame toward baseline
+    # toward the baseline by the bounded exception: 1/3 of a nominal frame (P / watchdog = 0.05 / 0.15)
+    np.testing.assert_allclose(np.abs(cmd - pw), np.minimum(cmd - nat.pw_min, 50.0 / 3))
     frames = [stim.step(0.05 * k, cmd) for k in range(40, 50)]     # the clock continues from 1.95 s
     assert all(Flag.BAD_TIME not in f.flags and Flag.WATCHDOG not in f.flags for f in frames)
-    assert frames[0].flags == Flag.RATE_LIMITED and frames[-1].flags == Flag.NONE
-    assert frames[-1].pulse_widths_us == tuple(cmd)
+    assert frames[0].flags == Flag.NONE and frames[0].pulse_widths_us == tuple(cmd)   # 16.7 us back in one frame
+    assert frames[-1].flags == Flag.NONE
     flags = [stim.step(0.05 * k, None).flags for k in range(50, 56)]       # the controller stops: watchdog
     assert [Flag.WATCHDOG in f for f in flags] == [False, False, False, True, True, True]
     # in C: tests/export/test_c_safety.py (the same streams, frame by frame)
@@ -145,7 +187,7 @@ def test_bad_frame_times_are_flagged_frames(nat, bad_t):
     f, pw = _at(stim, bad_t, cmd)
     assert f.flags == BAD_TIME_TARGETS and f.seq == 21
     assert np.isnan(f.t) == (not isinstance(bad_t, float) or np.isnan(bad_t))
-    np.testing.assert_allclose(before - pw, np.minimum(before - nat.pw_min, 10.0))   # one nominal frame down
+    np.testing.assert_allclose(before - pw, np.minimum(before - nat.pw_min, 10.0 / 3))   # a third of a frame down
     f, pw2 = _at(stim, 1.05, cmd)                                  # 1.05 s is after the last good time (1.0 s)
     assert f.flags & ~Flag.RATE_LIMITED == Flag.NONE
     np.testing.assert_allclose(pw2 - pw, np.minimum(cmd - pw, 10.0))
@@ -155,10 +197,12 @@ def test_rate_limit_is_per_second_of_stimulator_time(nat):
     top = nat.pw_max
     stim = Stimulator(nat)                                          # 1000 us/s
     assert np.all(stim.rate_limit_us_per_s == 1000.0) and np.all(stim.max_step_us == 50.0)
-    # five frames at one instant: only the first moves (one nominal frame, 50 us); the repeats are BAD_TIME
+    # five frames at one instant: the first moves one nominal frame (50 us); the repeats are BAD_TIME and
+    # only go back toward the baseline, by a third of a nominal frame each (the bounded exception)
     frames = [stim.step(0.0, top) for _ in range(5)]
     lgs = nat.names.index("LGS")                                    # 0-250 us
-    assert [f.pulse_widths_us[lgs] for f in frames] == [50.0, 0.0, 0.0, 0.0, 0.0]       # (on main: 250 us)
+    np.testing.assert_allclose([f.pulse_widths_us[lgs] for f in frames], [50.0, 100 / 3, 50 / 3, 0.0, 0.0],
+                               atol=1e-12)
     assert all(f.flags & Flag.BAD_TIME for f in frames[1:])
     # frames 10 ms apart: 10 us each; a gap of 0.5 s (within the trusted gap): still one nominal frame, 50 us
     stim.reset()
@@ -166,6 +210,32 @@ def test_rate_limit_is_per_second_of_stimulator_time(nat):
     np.testing.assert_allclose(np.diff(pw, axis=0)[:, lgs], 10.0)
     f, after = _at(stim, 0.55, top)
     assert f.flags == Flag.RATE_LIMITED and np.isclose(after[lgs] - pw[-1][lgs], 50.0)
+
+
+@pytest.mark.parametrize("repeat", ["same-t", "nan", "backwards"])
+def test_frames_whose_time_does_not_advance_move_at_most_the_bounded_exception(nat, repeat):
+    """With baseline 125 us and the output at 0, three frames at one t must not raise stimulation 0 -> 125 us
+    in 0 s: a bad-time frame moves only toward the baseline, one nominal frame per watchdog timeout's worth
+    of frames (here 3 frames: 50 us in all), and a command sent with it is never followed."""
+    lgs = nat.names.index("LGS")                                    # 0-250 us
+    base = nat.pw_min.copy()
+    base[lgs] = 125.0
+    stim = Stimulator(nat, baseline_pw_us=base, rate_limit_us_per_s=1e6)
+    for k in range(3):
+        stim.step(0.05 * k, nat.pw_min)                             # drive LGS to 0
+    assert stim.pulse_widths_us[lgs] == 0.0
+    stim = Stimulator(nat, baseline_pw_us=base)                     # the default 1000 us/s, watchdog 0.15 s
+    stim._pw[lgs] = 0.0
+    stim.step(1.0, nat.pw_min)                                      # one good frame at t = 1 s: holds 0 us
+    bad_t = {"same-t": 1.0, "nan": float("nan"), "backwards": 0.5}[repeat]
+    frames = [stim.step(bad_t, nat.pw_max) for _ in range(3)]
+    assert all(Flag.BAD_TIME in f.flags for f in frames)
+    np.testing.assert_allclose([f.pulse_widths_us[lgs] for f in frames], [50 / 3, 100 / 3, 50.0], atol=1e-12)
+    # 50 repeats never pass the baseline and never follow the command (pw_max)
+    frames = [stim.step(bad_t, nat.pw_max) for _ in range(50)]
+    assert max(f.pulse_widths_us[lgs] for f in frames) == 125.0
+    assert stim.bad_time_step_s == pytest.approx(0.05 / 3)
+    assert Stimulator(nat, watchdog_timeout_s=0.02).bad_time_step_s == 0.05   # never more than one frame
 
 
 def test_a_real_clock_jump_re_syncs_with_the_watchdog_on(nat):

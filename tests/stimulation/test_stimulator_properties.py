@@ -13,7 +13,7 @@ from posturemap.posture.polymap import fit_polynomial_map
 from posturemap.stimulation import (ActivationAdapter, Flag, Frame, FrameFormatError, Stimulator, decode_udp,
                                    encode_udp, table_for_subject)
 
-from tests.stimulation.time_oracle import REFUSED, expected_watchdog, time_rule
+from tests.stimulation.time_oracle import REFUSED, expected_watchdog, rate_time, time_rule
 
 TABLE = table_for_subject("nataraj2012")
 N = len(TABLE)
@@ -29,6 +29,8 @@ command = st.one_of(
     st.lists(wild, min_size=N, max_size=N),                           # NaN, inf, huge
     st.lists(st.floats(0, 250), min_size=0, max_size=N + 3),          # wrong length
     st.just("not a command"),
+    st.lists(st.booleans(), min_size=N, max_size=N),                  # bools are not pulse widths
+    st.lists(st.sampled_from(["200", "nan", b"1"]), min_size=N, max_size=N),   # nor strings
 )
 lag = st.one_of(st.none(), st.floats(-1.0, 0.3), any_float, not_real)   # command_t = t - lag (or not a number)
 # the stimulator's clock: normal steps (0 = a repeated time), gaps (some beyond the largest trusted gap),
@@ -67,7 +69,7 @@ def _run(stim, steps, t0=0.0):
     verdicts = time_rule(times, stim.frame_period_s, stim.max_frame_gap_s)
     pw = np.array([f.pulse_widths_us for f in frames])
     flags = np.array([int(f.flags) for f in frames])
-    h = np.minimum([v[1] for v in verdicts], stim.frame_period_s)      # each frame's rate-limit time
+    h = np.array(rate_time(verdicts, stim.frame_period_s, stim.watchdog_timeout_s))   # each frame's rate-limit time
     # always inside the channel limits
     assert np.all(np.isfinite(pw)) and np.all(pw >= LO) and np.all(pw <= HI)
     # never faster than the rate limit per second of stimulator time: per frame, and over every window
@@ -75,6 +77,10 @@ def _run(stim, steps, t0=0.0):
     H = np.concatenate([[0.0], np.cumsum(h)])
     for i in range(len(path)):
         assert np.all(np.abs(path[i:] - path[i]) <= np.outer(H[i:] - H[i], stim.rate_limit_us_per_s) + 1e-9)
+    # a bad-time frame moves only toward the baseline (the bounded exception: no time is known to have passed)
+    dist = np.abs(path - stim.baseline)
+    bad_t = np.array([v[0] for v in verdicts])
+    assert np.all(np.diff(dist, axis=0)[bad_t] <= 1e-12)
     # BAD_TIME exactly on the bad frame times; the watchdog exactly when its timeout of stimulator time passed
     assert np.array_equal((flags & Flag.BAD_TIME) != 0, [v[0] for v in verdicts])
     refused = sum(int(Flag[name]) for name in REFUSED)
@@ -82,6 +88,10 @@ def _run(stim, steps, t0=0.0):
     assert np.array_equal((flags & Flag.WATCHDOG) != 0, [fires for _, fires in wd])
     for (bad, _, _), f, (_, cmd, lag_) in zip(verdicts, frames, steps):
         shaped = cmd is not None and not isinstance(cmd, str) and len(cmd) == N
+        typed = shaped and not any(isinstance(x, (bool, str, bytes)) for x in cmd)
+        if not bad and shaped and not typed:
+            assert f.flags & ~(Flag.WATCHDOG | Flag.RATE_LIMITED) == Flag.BAD_INPUT, f.flags
+        shaped = typed
         if not bad and shaped and not all(map(math.isfinite, cmd)):
             assert Flag.NAN_INPUT in f.flags
         if not bad and shaped and all(map(math.isfinite, cmd)) and lag_ is not None and not isinstance(lag_, float):
@@ -125,7 +135,7 @@ def test_stopped_commands_reach_baseline_within_watchdog_and_ramp(n_on, after, r
     assert fired == list(range(k0, len(frames)))       # no valid command: it stays on
     assert np.all(np.diff(dist[k0 - 1:], axis=0) <= 1e-12)
     ramp = np.max(dist[k0 - 1] / stim.rate_limit_us_per_s)
-    h = np.minimum([v[1] for v in verdicts[k0:]], stim.frame_period_s)
+    h = np.array(rate_time(verdicts[k0:], stim.frame_period_s, stim.watchdog_timeout_s))
     done = np.cumsum(h) >= ramp * (1 + 1e-12)
     assert np.all(dist[k0:][done] <= 1e-9)
 

@@ -1,7 +1,8 @@
 """The stimulator's contract on time, restated for the tests (from the Stimulator's docstring, not its code).
 
-:func:`time_rule` gives every frame's verdict on its time; :func:`expected_watchdog` the stimulator time
-since the last valid command and whether the watchdog fires.  Both the property tests (Python) and the
+:func:`time_rule` gives every frame's verdict on its time; :func:`rate_time` the time the rate limit may
+use on each frame; :func:`expected_watchdog` the stimulator time since the last valid command and whether
+the watchdog fires.  Both the property tests (Python) and the
 C-versus-Python comparison check the frames against them.
 """
 
@@ -54,3 +55,11 @@ def expected_watchdog(verdicts, valid, timeout, slack=1e-9):
             since = 0.0
         out.append((since, since > timeout + slack))
     return out
+
+
+def rate_time(verdicts, period, timeout):
+    """Per frame the rate limit's time ``h`` (s): ``min(dt, period)`` on a good frame; on a bad-time frame (no
+    time known to have passed) the bounded exception toward the baseline, one nominal frame per watchdog
+    timeout's worth of frames: ``period * min(1, period / timeout)``."""
+    bad_step = period * min(1.0, period / timeout)
+    return [bad_step if bad else min(dt, period) for bad, dt, _ in verdicts]
