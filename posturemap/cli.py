@@ -33,6 +33,7 @@ from .pipeline.stages import (PostureStageConfig, run_export_stage, run_posture_
 from .posture.grid import load_grid
 from .pipeline.seed002 import run_gain_search_stage
 from .simulation.gain_search import GainSearchSettings
+from .stimulation.adapters import table_for_subject
 from .stimulation.replay import main as replay_main
 
 
@@ -150,7 +151,10 @@ def _run_kwargs(args, cfg):
 def _stage_command(upto):
     def run(args):
         cfg = _config(args)
-        res = run_posture_stages(_stage_cfg(args, cfg), cfg["study"]["results"], upto=upto, **_run_kwargs(args, cfg))
+        scfg = _stage_cfg(args, cfg)
+        if scfg.spec.kind == "human":
+            table_for_subject(scfg.spec.source)      # bad channel values stop here, not stages later
+        res = run_posture_stages(scfg, cfg["study"]["results"], upto=upto, **_run_kwargs(args, cfg))
         print(json.dumps(res, indent=1))
     return run
 
@@ -356,12 +360,38 @@ class _ConsoleFilter(logging.Filter):
         return not getattr(record, "file_only", False)
 
 
-def _setup_logging(args):
-    results = Path(getattr(args, "results", None) or "results")
+class _LogFile(logging.FileHandler):
+    """The log file; when it cannot be written (a full disk) it says so once, in one line naming the file, and
+    stops writing (the logging module would print a traceback for every record)."""
+    failed = False
+
+    def emit(self, record):
+        if not self.failed:
+            super().emit(record)
+
+    def handleError(self, record):
+        exc = sys.exc_info()[1]
+        if not self.failed:
+            self.failed = True
+            print(f"posturemap: warning: cannot write the log {self.baseFilename}: "
+                  f"{_one_line(exc) if exc else 'write failed'} (log writing stopped)", file=sys.stderr)
+
+
+def _results_folder(args) -> Path:
+    """Where the command writes: ``--results``, else the study's ``[study] results`` (so the log goes with the
+    artifacts)."""
+    if getattr(args, "results", None) is not None:
+        return Path(args.results)
+    if not hasattr(args, "config"):                       # replay: writes no results
+        return Path("results")
+    return Path(_config(args)["study"]["results"])
+
+
+def _setup_logging(args, results: Path):
     results.mkdir(parents=True, exist_ok=True)
     log.setLevel(logging.DEBUG)
     log.handlers.clear()
-    fh = logging.FileHandler(results / "posturemap.log")
+    fh = _LogFile(results / "posturemap.log")
     fh.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
     log.addHandler(fh)
     console = logging.StreamHandler(sys.stderr)
@@ -387,10 +417,14 @@ def main(argv=None) -> int:
         return replay_main(argv[1:])
     args = build_parser().parse_args(argv)
     try:
-        _setup_logging(args)
+        results = _results_folder(args)
+    except _REPORTED as exc:               # the study or subject cannot be read
+        print(f"posturemap {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    try:
+        _setup_logging(args, results)
     except OSError as exc:                 # the results folder cannot hold the log: nothing can be written
-        print(f"posturemap {args.command}: error: results folder {args.results or 'results'}: {_one_line(exc)}",
-              file=sys.stderr)
+        print(f"posturemap {args.command}: error: results folder {results}: {_one_line(exc)}", file=sys.stderr)
         return 2
     progress.enable(not args.quiet)
     if getattr(args, "lock_timeout", None) is not None:
@@ -411,7 +445,7 @@ def main(argv=None) -> int:
         # every stage writes what it finished as it finishes (the grid point by point, each stage's artifact
         # atomically): a rerun of the same command picks up there
         message = (f"posturemap {args.command}: interrupted; finished work is kept under "
-                   f"{getattr(args, 'results', None) or 'results'}/ -- run the same command again to resume")
+                   f"{results}/ -- run the same command again to resume")
         log.warning(message, extra={"file_only": True})
         print(message, file=sys.stderr)
         return 130

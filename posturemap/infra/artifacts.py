@@ -13,6 +13,7 @@ from pathlib import Path
 import hashlib
 import json
 import os
+import re
 import tempfile
 import tomllib
 
@@ -23,6 +24,24 @@ from .errors import PosturemapError
 
 class ArtifactError(PosturemapError, ValueError):
     """An artifact that cannot be used: unreadable, truncated, edited, or of another model or settings."""
+
+
+class PathNameError(PosturemapError, ValueError):
+    """A name (subject, robot, file stem) that cannot become a file or folder name under the results folder."""
+
+
+# one path component: no separator, not "." or "..", no leading dot (hidden files, "..."), printable ASCII
+_COMPONENT = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.+-]{0,99}")
+
+
+def check_path_component(name, what: str) -> str:
+    """``name`` if it can be one file or folder name (letters, digits, ``_``, ``-``, ``+`` and ``.``, not
+    first; at most 100 characters), else :class:`PathNameError` naming ``what``: a subject file named
+    ``...toml`` (stem ``..``) or a robot named ``../../escaped`` must not write outside the results folder."""
+    if not isinstance(name, str) or not _COMPONENT.fullmatch(name):
+        raise PathNameError(f"{what} {name!r} cannot name a file or folder: use letters, digits, '_', '-', '+' "
+                            "and '.' (not first), at most 100 characters")
+    return name
 
 
 def _default(obj):
@@ -67,9 +86,11 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.filename is None:
+            exc.filename = str(path)          # a full disk names the file it could not write
         raise
     return path
 
@@ -155,9 +176,11 @@ def read_toml(path_or_name, *, shipped_prefix: str, error: type, what: str, unkn
         raise error(unknown_name)
     else:
         try:
-            text = path.read_text()
+            text = path.read_text(encoding="utf-8")
         except OSError as exc:
             raise error(f"cannot read {what} file {path}: {exc}") from exc
+        except UnicodeDecodeError as exc:
+            raise error(f"{what} file {path} is not a text (UTF-8) file: {exc}") from exc
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -13,11 +13,16 @@ heels (human) or between the sole frames (other robots).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
+import logging
+import os
 import sys
+import tempfile
 import tomllib
+from xml.etree import ElementTree
 from functools import cached_property
 from pathlib import Path
 
@@ -29,7 +34,10 @@ from ..config.subject import Subject, load_subject
 from .symbolic import KinematicsFunctions
 from .urdf_builder import GENERATOR_VERSION, build_urdf
 from .urdf_transform import UrdfEditError, add_fixed_frames, rotate_link_axes
+from ..infra.artifacts import PathNameError, check_path_component
 from ..infra.errors import PosturemapError
+
+log = logging.getLogger("posturemap")
 
 BILATERAL_JOINTS = ("hip_flexion", "hip_adduction", "hip_rotation", "knee_flexion", "ankle_dorsiflexion",
                     "subtalar_inversion")
@@ -353,6 +361,37 @@ def _float_list(cfg, key, n, path):
     return [float(v) for v in value]
 
 
+class _Captured:
+    text = ""
+
+
+@contextlib.contextmanager
+def _captured_stderr():
+    """Capture what C++ code writes on file descriptor 2 (one line of ours replaces it); ``.text`` after."""
+    captured = _Captured()
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield captured
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            captured.text = " ".join(tmp.read().decode("utf-8", "replace").split())
+
+
+def _check_urdf_xml(text: str, urdf_path) -> None:
+    """Refuse a URDF that is not XML with a <robot> root, in one line (before the C++ parser sees it)."""
+    try:
+        root = ElementTree.fromstring(text)
+    except ElementTree.ParseError as exc:
+        raise ModelError(f"cannot load URDF {urdf_path}: not valid XML ({exc})") from exc
+    if root.tag != "robot":
+        raise ModelError(f"cannot load URDF {urdf_path}: its root element is <{root.tag}>, not <robot>")
+
+
 def load_robot(path: str | Path) -> StandingModel:
     """Any two-footed URDF described by a TOML file with a [robot] table.
 
@@ -373,17 +412,33 @@ def load_robot(path: str | Path) -> StandingModel:
     """
     path = Path(path)
     try:
-        cfg = tomllib.loads(path.read_text())["robot"]
-    except (OSError, KeyError, tomllib.TOMLDecodeError) as exc:
+        cfg = tomllib.loads(path.read_text(encoding="utf-8"))["robot"]
+    except (OSError, KeyError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise ModelError(f"cannot read robot configuration {path}: {exc!r}") from exc
+    if not isinstance(cfg, dict):
+        raise ModelError(f"robot configuration {path}: 'robot' must be a table, got {cfg!r}")
     unknown = set(cfg) - _ROBOT_KEYS
     if unknown:
         raise ModelError(f"unknown key(s) {sorted(unknown)} in {path}; allowed: {sorted(_ROBOT_KEYS)}")
     for key in ("name", "urdf", "sole_frames", "sole_rect"):
         if key not in cfg:
             raise ModelError(f"robot configuration {path} lacks the key '{key}'")
-    if len(cfg["sole_frames"]) != 2:
-        raise ModelError(f"'sole_frames' in {path} must list exactly two frames (right, left)")
+    try:
+        check_path_component(cfg["name"], f"robot 'name' in {path}")        # it names the URDF written
+    except PathNameError as exc:
+        raise ModelError(str(exc)) from exc
+    if not isinstance(cfg["urdf"], str) or not cfg["urdf"]:
+        raise ModelError(f"'urdf' in {path} must be a file name (a string), got {cfg['urdf']!r}")
+    for key, n in (("sole_frames", 2), ("shoulder_frames", None)):
+        frames = cfg.get(key, [])
+        if not isinstance(frames, list) or not all(isinstance(f, str) and f for f in frames) or (
+                n is not None and len(frames) != n):
+            count = "exactly two frame names (right, left)" if n else "frame names"
+            raise ModelError(f"'{key}' in {path} must list {count}, got {frames!r}")
+    ref = cfg.get("reference_posture", {})
+    if not isinstance(ref, dict) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                            and np.isfinite(v) for v in ref.values()):
+        raise ModelError(f"'reference_posture' in {path} must be a table of joint name = angle (rad), got {ref!r}")
     urdf = cfg["urdf"]
     if urdf.startswith("example-robot-data:"):
         root = example_robot_data_dir()
@@ -399,7 +454,18 @@ def load_robot(path: str | Path) -> StandingModel:
             offset = _float_list(cfg, "sole_offset", 3, path)
             text = add_fixed_frames(text, {f"{f}_contact": (f, offset) for f in sole_frames})
             sole_frames = tuple(f"{f}_contact" for f in sole_frames)
-        model = pin.buildModelFromXML(text, pin.JointModelFreeFlyer())
+        _check_urdf_xml(text, urdf_path)
+        with _captured_stderr() as noise:           # urdfdom prints its complaints on fd 2
+            try:
+                model = pin.buildModelFromXML(text, pin.JointModelFreeFlyer())
+            except Exception as exc:
+                raise ModelError(f"cannot load URDF {urdf_path}: {exc}") from exc
+        if noise.text:
+            log.debug("URDF parser messages for %s: %s", urdf_path, noise.text)
+    except ModelError:
+        raise
+    except UnicodeDecodeError as exc:
+        raise ModelError(f"URDF {urdf_path} is not a text (UTF-8) file: {exc}") from exc
     except UrdfEditError as exc:
         raise ModelError(f"{path}: {exc}") from exc
     except Exception as exc:  # Pinocchio raises ValueError/RuntimeError for malformed URDF

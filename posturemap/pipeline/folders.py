@@ -15,15 +15,18 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..config.subject import shipped_subjects
-from ..infra.artifacts import ArtifactError, is_bare_name, read_verified_json
+from ..infra.artifacts import ArtifactError, check_path_component, is_bare_name, read_verified_json
 from ..infra.locks import folder_lock
 from ..model.standing import human_model_hash
 from ..posture.grid import ModelSpec
 
 
 def folder_name(spec: ModelSpec) -> str:
-    """``<stem>``, or ``<stem>-<hash8>`` for a file whose stem is a shipped subject's but whose model is not."""
-    stem = Path(spec.source).stem
+    """``<stem>``, or ``<stem>-<hash8>`` for a file whose stem is a shipped subject's but whose model is not.
+
+    The stem must be one plain file name (:func:`~posturemap.infra.artifacts.check_path_component`): a file
+    ``...toml`` (stem ``..``) or ``..toml`` (stem ``.``) would put the folder outside the results folder."""
+    stem = check_path_component(Path(spec.source).stem, f"the {spec.kind} file name's stem (of {spec.source})")
     if stem not in shipped_subjects() or (spec.kind == "human" and is_bare_name(spec.source)):
         return stem
     digest = human_model_hash(spec.source) if spec.kind == "human" else spec.build().model_hash
