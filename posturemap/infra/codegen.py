@@ -7,6 +7,11 @@ carries a hash of the source and of CasADi's version, so a changed function or C
 new library and an unchanged one is compiled once per machine; the library is written to a
 temporary name and renamed, so concurrent processes never load a half-written file.
 
+Every library is verified before it is loaded: its size and SHA-256, recorded at build in the
+sidecar ``<library>.so.json``, must match the file (:func:`library_ok`).  A truncated or garbled
+library (loading one kills the process: SIGBUS, SIGSEGV) or one without that record is rebuilt,
+with a warning naming it.
+
 Without a compiler, with ``POSTUREMAP_NO_COMPILE`` set, or when compiling fails, the function is
 returned as it is (CasADi's interpreter: same results, slower) -- unless compiling was demanded
 (``enable=True``), which raises :class:`CodegenError` instead.
@@ -17,6 +22,7 @@ from __future__ import annotations
 import concurrent.futures
 import hashlib
 import json
+import logging
 import os
 import platform
 import shutil
@@ -30,6 +36,8 @@ from pathlib import Path
 import casadi as ca
 
 from .locks import file_lock, try_file_lock
+
+log = logging.getLogger("posturemap")
 
 
 class CodegenError(RuntimeError):
@@ -62,6 +70,48 @@ def _cpu_identity() -> str:
     return "\n".join(dict.fromkeys(keep)) or platform.machine()
 
 
+def _sidecar(so: Path) -> Path:
+    return so.with_name(so.name + ".json")
+
+
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+_VERIFIED: dict = {}          # library path -> (size, mtime_ns) when it last verified (hashed once per process)
+
+
+def library_ok(so: Path) -> bool:
+    """Whether the library ``so`` exists and matches the size and SHA-256 its sidecar recorded at build.
+
+    A damaged one (or one without the record: built before it was kept) is reported on the ``posturemap``
+    logger; the caller rebuilds it.  Loading an unverified library can kill the process (SIGBUS, SIGSEGV)."""
+    so = Path(so)
+    try:
+        st = so.stat()
+    except OSError:
+        return False
+    if _VERIFIED.get(so) == (st.st_size, st.st_mtime_ns):
+        return True
+    try:
+        record = json.loads(_sidecar(so).read_text())
+        size, digest = record["size"], record["sha256"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        log.warning("rebuilding compiled library %s: no readable size and checksum record (%s)", so,
+                    type(exc).__name__)
+        return False
+    if size != st.st_size or digest != _digest(so):
+        log.warning("rebuilding compiled library %s: it does not match the size and SHA-256 recorded at build "
+                    "(truncated or damaged)", so)
+        return False
+    _VERIFIED[so] = (st.st_size, st.st_mtime_ns)
+    return True
+
+
 class CompilePending(RuntimeError):
     """The library is being compiled by another process or thread (``compile_functions(..., wait=False)``)."""
 
@@ -88,7 +138,7 @@ def _library_path(funs, flags, native: bool) -> Path:
     key = (tuple(id(f) for f in funs), flags)
     if key not in _LIBRARIES:
         src, so = _generate(funs, flags, native)
-        _LIBRARIES[key] = (so, funs, None if so.exists() else src)      # (funs: keeps the ids alive)
+        _LIBRARIES[key] = (so, funs, None if library_ok(so) else src)   # (funs: keeps the ids alive)
     return _LIBRARIES[key][0]
 
 
@@ -126,22 +176,24 @@ def compile_functions(funs, enable: bool | None = None, native: bool = False,
         return funs, False
     try:
         so = _library_path(funs, flags, native)
-        if not so.exists():
+        if not library_ok(so):
             so.parent.mkdir(parents=True, exist_ok=True)
             lock = so.with_name(f".{so.name}.lock")
             if wait:
                 with file_lock(lock):
-                    if not so.exists():          # another process may have compiled it while this one waited
+                    if not library_ok(so):      # another process may have compiled it while this one waited
                         _compile_into(compiler, flags, funs, native, so)
             else:
                 fh = try_file_lock(lock)
                 if fh is None:
                     raise CompilePending(f"{label}: being compiled by another process")
                 try:
-                    if not so.exists():
+                    if not library_ok(so):
                         _compile_into(compiler, flags, funs, native, so)
                 finally:
                     fh.close()
+            if not library_ok(so):
+                raise CodegenError(f"compiled library {so} does not verify after building it")
         return [ca.external(n, str(so)) for n in names], True
     except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
         if isinstance(exc, CompilePending):
@@ -179,7 +231,7 @@ class BackgroundCompile:
         for k, group in enumerate(groups):
             funs = list(group)
             so = _library_path(funs, flags, False)
-            if so.exists():
+            if library_ok(so):
                 continue
             so.parent.mkdir(parents=True, exist_ok=True)
             fh = try_file_lock(so.with_name(f".{so.name}.lock"))
@@ -195,7 +247,7 @@ class BackgroundCompile:
 
     def _run(self, source: Path, flags, so: Path, fh) -> None:
         try:
-            if not so.exists():
+            if not library_ok(so):
                 _compile(self.compiler, flags, source, so)
         except (OSError, subprocess.SubprocessError) as exc:
             self.errors.append(f"{source.stem}: {exc}")
@@ -220,12 +272,15 @@ def _compile(compiler: str, flags, source: Path, so: Path) -> None:
     subprocess.run([compiler, *flags, "-shared", "-fPIC", str(source), "-o", str(out)],
                    check=True, capture_output=True, timeout=1800)
     seconds = time.perf_counter() - t0
-    tmp_so = so.with_name(f".{so.name}.{os.getpid()}.tmp")
+    record = {"compile_s": seconds, "flags": list(flags), "casadi": ca.__version__, "size": out.stat().st_size,
+              "sha256": _digest(out)}
+    # the library first, then its record: a library without a matching record is never loaded
+    tmp_so = so.with_name(f".{so.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     shutil.copyfile(out, tmp_so)
     os.replace(tmp_so, so)
-    side = so.with_name(so.name + ".json")
-    tmp_side = side.with_name(f".{side.name}.{os.getpid()}.tmp")
-    tmp_side.write_text(json.dumps({"compile_s": seconds, "flags": list(flags), "casadi": ca.__version__}))
+    side = _sidecar(so)
+    tmp_side = side.with_name(f".{side.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    tmp_side.write_text(json.dumps(record))
     os.replace(tmp_side, side)
 
 
@@ -246,4 +301,4 @@ def compile_concurrently(groups, enable: bool | None = None, optimisation: str =
 
 
 __all__ = ["BackgroundCompile", "CodegenError", "CompilePending", "cache_dir", "compile_concurrently", "compile_function",
-           "compile_functions"]
+           "compile_functions", "library_ok"]

@@ -28,9 +28,12 @@ computation at that point -- on the executor, while the sweep runs.  A point whe
 beaten in the global check), and the points downstream of it in the sweep are warm-started again
 from it, keeping whichever optimum is lower.
 
-Cache.  Finished sweep points are appended to a log (one JSON line per point, flushed), so a
-killed sweep resumes at the point after the last one written; a truncated last line is dropped.
-The check's point records are cached one file per point, like the multistart grid's.
+Cache.  Finished sweep points are appended to a log (one JSON line per point, flushed, each line
+with its own checksum), so a killed sweep resumes at the point after the last one written.  The
+log is read up to its first line that is cut, not JSON or does not match its checksum (edited):
+that line and the ones after it (warm-started from it) are dropped and solved again, with a
+warning naming the line.  The check's point records are cached one file per point, checksummed
+like the multistart grid's; a damaged one is solved again.
 """
 
 from __future__ import annotations
@@ -38,14 +41,18 @@ from __future__ import annotations
 from pathlib import Path
 import concurrent.futures as cf
 import json
+import logging
 import time
 
 import numpy as np
 
 from .grid_points import (GridSettings, ModelSpec, base_record, context, posture_fields, solve_point, status_counts,
                           sweep_solver)
-from ..infra.artifacts import atomic_write_json, read_json, to_json_line
+from ..infra.artifacts import (ArtifactError, canonical_checksum, read_verified_json, to_json_line, verified_payload,
+                               write_verified_json)
 from ..infra.executors import make_executor
+
+log = logging.getLogger("posturemap")
 
 Index = tuple[int, int]
 
@@ -73,17 +80,29 @@ def check_indices(order, solvable: set, every: int) -> list[Index]:
 
 # --- the sweep ----------------------------------------------------------------------------------
 
+def _log_line(rec: dict) -> str:
+    """One sweep-log line: the record with its checksum (SHA-256 of its canonical JSON)."""
+    payload = json.loads(to_json_line(rec))
+    payload["checksum"] = canonical_checksum(payload)
+    return to_json_line(payload) + "\n"
+
+
 def _read_log(path: Path) -> dict[Index, dict]:
-    """Finished sweep points of a log; a partial last line (a killed write) is cut off."""
+    """Finished sweep points of a log, up to the first line that is cut (a killed write), not JSON or does
+    not match its checksum (an edit): the log is cut there, so that point and the ones after it are solved
+    again."""
     done, good = {}, 0
     if not path.exists():
         return done
     with open(path, "rb") as fh:
-        for line in fh:
+        for number, line in enumerate(fh, 1):
             try:
-                rec = json.loads(line)
+                if not line.endswith(b"\n"):
+                    raise ArtifactError(f"{path}:{number}: cut short")
+                rec = verified_payload(json.loads(line), f"{path}:{number}")
                 done[tuple(rec["index"])] = rec
-            except (ValueError, KeyError, TypeError):
+            except (ValueError, KeyError, TypeError) as exc:
+                log.warning("resuming the sweep before a damaged line: %s", exc)
                 break
             good += len(line)
     if good < path.stat().st_size:
@@ -136,14 +155,14 @@ def run_sweep(spec: ModelSpec, settings: GridSettings, ap, ml, order, log_path: 
     Returns (records by index, points solved in this call)."""
     done = _read_log(log_path)
     solved = 0
-    with open(log_path, "a") as log:
+    with open(log_path, "a") as out:
         for point, parent in order:
             if point in done:
                 continue
             offset = (float(ap[point[0]]), float(ml[point[1]]))
             rec = sweep_point(spec, settings, point, offset, _warm_source(point, parent, done))
-            log.write(to_json_line(rec) + "\n")
-            log.flush()
+            out.write(_log_line(rec))
+            out.flush()
             done[point] = rec
             solved += 1
     return done, solved
@@ -204,9 +223,12 @@ def run_continuation(spec: ModelSpec, settings: GridSettings, ap, ml, cache: Pat
     for i, j in checks:
         f = cache / f"point_{i:03d}_{j:03d}.json"
         if f.exists():
-            checked[(i, j)] = read_json(f)
-        else:
-            todo.append((i, j))
+            try:
+                checked[(i, j)] = read_verified_json(f)
+                continue
+            except ArtifactError as exc:
+                log.warning("recomputing a damaged grid check point: %s", exc)
+        todo.append((i, j))
     t0 = time.perf_counter()
     with make_executor(scheduler, workers, label="posture grid check") as ex:
         futures = {ex.submit(solve_point, spec, settings, i, j, float(ap[i]), float(ml[j])): (i, j) for i, j in todo}
@@ -216,7 +238,7 @@ def run_continuation(spec: ModelSpec, settings: GridSettings, ap, ml, cache: Pat
         for fut in cf.as_completed(futures):
             i, j = futures[fut]
             checked[(i, j)] = fut.result()
-            atomic_write_json(cache / f"point_{i:03d}_{j:03d}.json", checked[(i, j)])
+            write_verified_json(cache / f"point_{i:03d}_{j:03d}.json", checked[(i, j)])
     points = {p: {k: v for k, v in r.items() if not k.startswith("_")} | {"checked": False, "check": None}
               for p, r in points.items()}
     beaten = []

@@ -17,7 +17,10 @@ written only when every point is done.
 
 Grid file schema versions: 1 (before the continuation method; every point a multistart record)
 and 2 (every point records ``method``, ``checked`` and ``check``; the summary the method's counts).
-Both load.
+Both load.  ``postures.json`` carries a checksum (:func:`~posturemap.infra.artifacts.write_verified_json`)
+checked on every read: :func:`run_grid` recomputes a damaged one (edited, truncated, empty, without a
+checksum) from its cache, and :func:`load_grid` refuses one naming the file.  The checksum detects
+damage and careless edits, not deliberate ones (anyone can recompute it).
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ from .continuation import run_continuation
 from .grid_points import (GRID_METHODS, GridSettings, GridSpec, ModelSpec, clear_context, context, point_starts,
                           solve_point)
 from ..infra import progress as console
-from ..infra.artifacts import (ArtifactError, atomic_write_json, input_hash, read_json, read_verified_json,
+from ..infra.artifacts import (ArtifactError, input_hash, read_verified_json,
                                write_verified_json)
 from ..infra.executors import make_executor
 
@@ -106,9 +109,13 @@ def run_grid(spec: ModelSpec, out_dir: str | Path, grid: GridSpec = GridSpec(), 
     key = grid_key(spec, grid, settings, model.model_hash)
     final = out_dir / "postures.json"
     if final.exists():
-        existing = read_json(final)
-        if existing.get("key") == key and existing.get("complete"):
-            return existing
+        try:
+            existing = read_verified_json(final)
+        except ArtifactError as exc:
+            log.warning("recomputing the posture grid: %s", exc)
+        else:
+            if existing.get("key") == key and existing.get("complete"):
+                return existing
     cache = out_dir / ".cache" / f"grid-{key}"
     cache.mkdir(parents=True, exist_ok=True)
     ap, ml = grid.offsets()
@@ -136,7 +143,7 @@ def run_grid(spec: ModelSpec, out_dir: str | Path, grid: GridSpec = GridSpec(), 
     }
     result["summary"].setdefault("points_solved_this_run", method_summary.get("points_swept_this_run", 0)
                                  + method_summary.get("points_checked_this_run", 0))
-    atomic_write_json(final, result)
+    write_verified_json(final, result)
     return result
 
 
@@ -146,9 +153,9 @@ def load_grid(path: str | Path) -> dict:
     A version-1 file (every point from random starts) loads with its points marked so
     (``method`` "multistart", ``checked`` False, ``check`` None)."""
     try:
-        data = read_json(path)
+        data = read_verified_json(path)
     except (OSError, ValueError) as exc:
-        raise ValueError(f"cannot read posture grid {path}: {exc}") from exc
+        raise ArtifactError(f"cannot read posture grid {path}: {exc} (rerun 'posturemap grid')") from exc
     if data.get("schema") != GRID_SCHEMA or data.get("schema_version") not in READABLE_VERSIONS:
         raise ValueError(f"{path} is not a posture grid of schema version {' or '.join(map(str, READABLE_VERSIONS))}")
     if not data.get("complete"):

@@ -136,3 +136,50 @@ def test_a_background_compile_makes_others_evaluate_meanwhile(cache, monkeypatch
     for a, b in zip(lib[0](x, y), fun(x, y)):
         assert np.array_equal(np.array(a), np.array(b))         # the interpreter's bits
     assert codegen.BackgroundCompile([[fun]], optimisation="-O1").threads == []
+
+
+_LOAD = """
+import sys, numpy as np, casadi as ca
+from posturemap.infra.codegen import compile_function
+x, y = ca.SX.sym("x", 3), ca.SX.sym("y", 2)
+f = ca.Function("posturemap_damage_fn", [x, y], [ca.sin(x) * 3.0 + ca.sum1(y)], ["x", "y"], ["a"])
+g, ok = compile_function(f, enable=True)
+print(ok, np.array(g([0.1, -0.4, 2.0], [1.5, -0.5])).ravel().tolist())
+"""
+
+
+@pytest.mark.parametrize("damage", ["truncated", "garbled", "no-record", "empty"])
+def test_a_damaged_compiled_library_is_rebuilt_not_loaded(cache, damage):
+    """A truncated library killed the process with SIGBUS (rc -7), a garbled one with SIGSEGV (rc -11), on every
+    rerun: the library is checked against the size and SHA-256 recorded at build, and rebuilt."""
+    import json
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+    if shutil.which("gcc") is None and shutil.which("cc") is None:
+        pytest.skip("no C compiler")
+    env = {**os.environ, "POSTUREMAP_CACHE": str(cache.parent),
+           "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+    run = lambda: subprocess.run([sys.executable, "-c", _LOAD], capture_output=True, text=True, env=env, timeout=300)
+    first = run()
+    assert first.returncode == 0, first.stderr
+    (lib,) = cache.glob("posturemap_damage_fn_*.so")
+    record = json.loads(lib.with_name(lib.name + ".json").read_text())
+    assert record["size"] == lib.stat().st_size and len(record["sha256"]) == 64
+    data = lib.read_bytes()
+    if damage == "truncated":
+        lib.write_bytes(data[: len(data) // 2])
+    elif damage == "garbled":
+        lib.write_bytes(data[:4096] + bytes(b ^ 0x5A for b in data[4096:]))
+    elif damage == "no-record":
+        lib.with_name(lib.name + ".json").write_text(json.dumps({"compile_s": 1.0}))
+        lib.write_bytes(data[:-100] + b"\0" * 100)
+    else:
+        lib.write_bytes(b"")
+    again = run()
+    assert again.returncode == 0, (again.returncode, again.stderr)
+    assert again.stdout == first.stdout
+    assert "rebuilding compiled library" in again.stderr and lib.name in again.stderr
+    assert lib.read_bytes() == data                              # rebuilt: the same bytes as the first build

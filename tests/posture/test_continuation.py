@@ -126,11 +126,11 @@ def test_beaten_point_takes_the_restart_optimum_and_is_reported(tmp_path):
     # make the sweep's optimum at the checked point (2, 1), and downstream of it at (2, 0), look worse
     (tmp_path / "postures.json").unlink()
     log, lines = _log_lines(tmp_path)
-    recs = [json.loads(line) for line in lines]
+    recs = [{k: v for k, v in json.loads(line).items() if k != "checksum"} for line in lines]
     for r in recs:
         if tuple(r["index"]) in ((2, 1), (2, 0)):
             r["objective_best"] += 1e-3
-    log.write_text("".join(json.dumps(r) + "\n" for r in recs))
+    log.write_text("".join(continuation._log_line(r) for r in recs))       # re-checksummed: taken as solved
     grid = run_grid(SPEC, tmp_path, TINY, TINY_SETTINGS, workers=1)
     s, pts, ref = grid["summary"], by_index(grid), by_index(first)
     assert s["n_beaten"] == 1 and s["beaten"] == [[2, 1]]
@@ -169,3 +169,63 @@ def test_failed_warm_start_is_retried_from_random_starts(tmp_path, monkeypatch):
     assert p["method"] == "multistart" and "not accepted (Forced_Failure" in p["retry_reason"]
     assert p["warm_start"]["accepted"] is False and p["warm_start"]["from"] == [1, 1]
     assert p["feasible"] and len(p["starts"]) == 3 and p["n_accepted"] == 3
+
+
+def test_an_edited_sweep_line_is_solved_again_not_used(tmp_path, caplog):
+    """An edited sweep.jsonl line (a joint +0.3 rad) landed in postures.json silently: each line carries its
+    checksum; the log is cut at the first line that does not match, and the rest is solved again."""
+    settings = dataclasses.replace(TINY_SETTINGS, check_every=0)
+    first = run_grid(SPEC, tmp_path, TINY, settings, workers=1)
+    (tmp_path / "postures.json").unlink()
+    log, lines = _log_lines(tmp_path)
+    rec = json.loads(lines[2])
+    rec["z"][7] += 0.3
+    log.write_text("".join(lines[:2]) + json.dumps(rec) + "\n" + "".join(lines[3:]))
+    with caplog.at_level("WARNING", logger="posturemap"):
+        second = run_grid(SPEC, tmp_path, TINY, settings, workers=1)
+    assert f"{log}:3" in caplog.text and "checksum mismatch" in caplog.text
+    assert second["summary"]["points_swept_this_run"] == 7
+    for a, b in zip(first["points"], second["points"]):
+        assert np.max(np.abs(np.subtract(a["z"], b["z"]))) <= 1e-9
+
+
+def test_a_truncated_check_point_file_is_solved_again(tmp_path, caplog):
+    """A truncated check point_*.json gave exit 2 on every rerun."""
+    first = run_grid(SPEC, tmp_path, TINY, TINY_SETTINGS, workers=1)
+    (tmp_path / "postures.json").unlink()
+    point = sorted((tmp_path / ".cache").glob("*/point_*.json"))[0]
+    point.write_text(point.read_text()[:100])
+    with caplog.at_level("WARNING", logger="posturemap"):
+        second = run_grid(SPEC, tmp_path, TINY, TINY_SETTINGS, workers=1)
+    assert str(point) in caplog.text
+    assert second["summary"]["points_checked_this_run"] == 1 and second["summary"]["points_swept_this_run"] == 0
+    assert [p["z"] for p in second["points"]] == [p["z"] for p in first["points"]]
+
+
+@pytest.mark.parametrize("damage", ["edited", "truncated", "empty", "no-checksum"])
+def test_a_damaged_postures_json_is_recomputed_and_refused_by_load_grid(tmp_path, caplog, damage):
+    """postures.json was trusted unchecked: an edit (a joint +0.3 rad) was used silently, a truncated or empty
+    file stopped every later run until deleted."""
+    from posturemap.infra.artifacts import ArtifactError
+    from posturemap.posture.grid import load_grid
+    settings = dataclasses.replace(TINY_SETTINGS, check_every=0)
+    first = run_grid(SPEC, tmp_path, TINY, settings, workers=1)
+    final = tmp_path / "postures.json"
+    data = json.loads(final.read_text())
+    if damage == "edited":
+        data["points"][4]["z"][7] += 0.3
+        final.write_text(json.dumps(data))
+    elif damage == "truncated":
+        final.write_text(final.read_text()[:5000])
+    elif damage == "empty":
+        final.write_text("")
+    else:
+        data.pop("checksum")
+        final.write_text(json.dumps(data))
+    with pytest.raises(ArtifactError, match="postures.json"):
+        load_grid(final)
+    with caplog.at_level("WARNING", logger="posturemap"):
+        again = run_grid(SPEC, tmp_path, TINY, settings, workers=1)
+    assert "recomputing the posture grid" in caplog.text and again["summary"]["points_swept_this_run"] == 0
+    assert [p["z"] for p in again["points"]] == [p["z"] for p in first["points"]]
+    assert load_grid(final)["points"][4]["z"] == first["points"][4]["z"]

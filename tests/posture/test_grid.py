@@ -89,12 +89,16 @@ def test_changed_inputs_do_not_reuse(tmp_path):
 
 
 def test_incomplete_or_foreign_grid_file_is_refused(tmp_path, small_grid):
+    from posturemap.infra.artifacts import write_verified_json
     bad = dict(small_grid, complete=False)
-    (tmp_path / "g.json").write_text(json.dumps(bad))
+    write_verified_json(tmp_path / "g.json", bad)
     with pytest.raises(ValueError, match="incomplete"):
         load_grid(tmp_path / "g.json")
-    (tmp_path / "g.json").write_text('{"schema": "other"}')
+    write_verified_json(tmp_path / "g.json", {"schema": "other"})
     with pytest.raises(ValueError, match="schema"):
+        load_grid(tmp_path / "g.json")
+    (tmp_path / "g.json").write_text(json.dumps(dict(small_grid, complete=False)))      # no checksum
+    with pytest.raises(ValueError, match="no checksum"):
         load_grid(tmp_path / "g.json")
     (tmp_path / "g.json").write_text('{"schema": ')
     with pytest.raises(ValueError, match="cannot read"):
@@ -153,11 +157,13 @@ def test_version_1_grid_file_still_loads(tmp_path, small_grid):
         for k in ("method", "checked", "check"):
             p.pop(k)
     old["summary"].pop("method")
-    (tmp_path / "v1.json").write_text(json.dumps(old))
+    from posturemap.infra.artifacts import write_verified_json
+    old.pop("checksum", None)
+    write_verified_json(tmp_path / "v1.json", old)
     grid = load_grid(tmp_path / "v1.json")
     assert all(p["method"] == "multistart" and p["checked"] is False for p in grid["points"])
     assert grid["summary"]["method"] == "multistart"
-    (tmp_path / "v9.json").write_text(json.dumps(dict(old, schema_version=9)))
+    write_verified_json(tmp_path / "v9.json", dict(old, schema_version=9))
     with pytest.raises(ValueError, match="schema version"):
         load_grid(tmp_path / "v9.json")
 
