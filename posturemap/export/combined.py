@@ -52,11 +52,19 @@ class CombinedExport(_Export):
                 or not np.array_equal(ff.saturation, fb.saturation) or not np.array_equal(ff.pw_max, fb.pw_max)):
             raise ValueError("feed-forward and feedback must drive the same channels (names, threshold, saturation, "
                              "pw_max)")
+        if ff.model_hash and fb.model_hash and ff.model_hash != fb.model_hash:
+            raise ValueError(f"feed-forward made for model {ff.model_hash!r} and feedback for model "
+                             f"{fb.model_hash!r}: one controller must serve one body")
         self._set_channels(ff.channel_names, ff.pw_min, ff.pw_max, ff.threshold, ff.saturation, ff.baseline)
         self.feedforward, self.feedback = ff, fb
         self._span = self.saturation - self.threshold
         self._r0 = self._recruit(fb.pw_min)
         self.metadata = dict(metadata or {})
+
+    @property
+    def model_hash(self) -> str | None:
+        """The body model's hash: the combined file's own record, else its parts' (which agree)."""
+        return self.metadata.get("model_hash") or self.feedforward.model_hash or self.feedback.model_hash
 
     def _recruit(self, pw):
         return np.minimum(np.maximum((pw - self.threshold) / self._span, 0.0), 1.0)

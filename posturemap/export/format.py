@@ -8,8 +8,14 @@ construction; their ``step`` is the Python reference of :mod:`.reference`.
 JSON file: schema ``posturemap.controller_export`` version 1 with a ``checksum`` (SHA-256 of the
 canonical JSON of everything else, as in polymap's files), written atomically and read by
 :mod:`posturemap.infra.artifacts`' checksummed writer and reader; :func:`load_export` refuses
-another schema/version, a corrupt or edited file, inconsistent shapes and (with
-``expected_table``) a file made for other channels.
+another schema/version, a corrupt or edited file, inconsistent shapes, (with ``expected_table``) a
+file made for other channels, and (with ``expected_model_hash``, which every caller must give: None
+only to inspect a file) a file made for another body model -- the follower of another subject with
+the same channels would otherwise drive this one; the message names both hashes.  Each export
+records the hash of the model it was made for (``metadata["model_hash"]``, :attr:`_Export.model_hash`).
+
+The checksum detects damage (a truncated or garbled file) and careless edits; it does not detect a
+deliberate edit, since anyone can recompute it.  It is not a signature.
 """
 
 from __future__ import annotations
@@ -68,6 +74,15 @@ class _Export:
     def n_channels(self):
         return len(self.channel_names)
 
+    @property
+    def model_hash(self) -> str | None:
+        """The hash of the body model the controller was made for (its map's or network's), None if unrecorded."""
+        m = self.metadata
+        for source in (m, m.get("map_metadata"), m.get("ann_metadata")):
+            if isinstance(source, dict) and source.get("model_hash"):
+                return str(source["model_hash"])
+        return None
+
     def _channels_payload(self):
         return [{"name": n, "pw_min_us": float(a), "pw_max_us": float(b), "threshold_us": float(c),
                  "saturation_us": float(d), "baseline_us": float(e)}
@@ -108,6 +123,8 @@ class PostureFollowerExport(PostureFollowerReference, _Export):
     def from_map(cls, activation_map: PolynomialMap, table: ChannelTable, baseline_pw_us=None, metadata=None):
         adapter = ActivationAdapter(table, activation_map.output_names)
         meta = {"map_kind": activation_map.kind, "map_metadata": activation_map.metadata, **(metadata or {})}
+        if activation_map.metadata.get("model_hash") and "model_hash" not in meta:
+            meta["model_hash"] = activation_map.metadata["model_hash"]
         return cls(activation_map.degree, activation_map.coefficients, activation_map.output_names,
                    activation_map.domain, adapter.gain, cls._table_channels(table, baseline_pw_us), meta)
 
@@ -179,6 +196,8 @@ class AccelFeedbackExport(AccelFeedbackReference, _Export):
                  baseline_pw_us=None, metadata=None):
         """Export a trained :class:`posturemap.feedback.ann.AnnMap` (its outputs name the channels it drives)."""
         meta = {"ann_metadata": ann.to_dict()["metadata"] if hasattr(ann, "to_dict") else {}, **(metadata or {})}
+        if meta["ann_metadata"].get("model_hash") and "model_hash" not in meta:
+            meta["model_hash"] = meta["ann_metadata"]["model_hash"]
         return cls(ann.W1, ann.b1, ann.W2, ann.b2, ann.x_min, ann.x_max, ann.y_min, ann.y_max,
                    cls._table_channels(table, baseline_pw_us), output_channels=ann.output_names, gains=gains,
                    dmax=dmax, deadband_fraction=deadband_fraction, polygon=getattr(ann, "polygon", None),
@@ -226,14 +245,20 @@ def save_export(export, path) -> str:
     return write_checksummed_json(path, export.to_payload())
 
 
-def load_export(path, *, expected_kind=None, expected_table: ChannelTable | None = None):
-    """Read :func:`save_export`'s file, verifying schema, checksum, shapes and (optionally) kind and channels."""
+def load_export(path, *, expected_model_hash: str | None, expected_kind=None,
+                expected_table: ChannelTable | None = None):
+    """Read :func:`save_export`'s file, verifying schema, checksum, shapes, the body model it was made for
+    (``expected_model_hash``: the hash of the model it is used with; None only to inspect a file) and
+    (optionally) kind and channels."""
     payload = read_checksummed_json(path, schema=SCHEMA, versions=(SCHEMA_VERSION,), error=ExportFileError,
                                     what="export")
     try:
         export = from_payload(payload)
     except ExportFileError as exc:
         raise ExportFileError(f"{path}: {exc}") from None
+    if expected_model_hash is not None and export.model_hash != expected_model_hash:
+        raise ExportFileError(f"{path}: this {export.kind} export was made for model {export.model_hash!r}, not for "
+                              f"model {expected_model_hash!r} it is used with (export it again for this model)")
     if expected_kind is not None and export.kind != expected_kind:
         raise ExportFileError(f"{path}: controller kind is {export.kind!r}, expected {expected_kind!r}")
     if expected_table is not None and not export.matches_table(expected_table):

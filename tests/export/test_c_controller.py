@@ -46,7 +46,7 @@ def test_compiled_c_agrees_with_python(which, follower, ann, nat, act_map, tmp_p
         inp = _random_inputs(rng, -4.0, 4.0, SPECIALS + th)
     path = tmp_path / "e.json"
     save_export(e, path)
-    e = load_export(path)                                   # compile what the file holds
+    e = load_export(path, expected_model_hash=None)                                # compile what the file holds
     exe = build_harness(e, tmp_path, prefix)
     assert build_harness.last_warnings == ""                # -Wall -Wextra -pedantic: clean
     src = (tmp_path / f"{prefix}.c").read_text()

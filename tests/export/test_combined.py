@@ -63,7 +63,7 @@ def test_reference_law(combined, follower):
 
 def test_json_round_trip_and_errors(combined, follower, nat, tmp_path):
     save_export(combined, tmp_path / "c.json")
-    back = load_export(tmp_path / "c.json", expected_kind="combined", expected_table=nat)
+    back = load_export(tmp_path / "c.json", expected_model_hash="synthetic", expected_kind="combined", expected_table=nat)
     assert isinstance(back, CombinedExport) and back.to_payload() == combined.to_payload()
     rng = np.random.default_rng(1)
     for row in _inputs(rng, combined, 200):
@@ -75,7 +75,7 @@ def test_json_round_trip_and_errors(combined, follower, nat, tmp_path):
     p.pop("checksum")
     write_checksummed_json(tmp_path / "bad.json", p)
     with pytest.raises(ExportFileError, match="inputs"):
-        load_export(tmp_path / "bad.json")
+        load_export(tmp_path / "bad.json", expected_model_hash=None)
 
 
 def test_channels_must_match(follower):
@@ -89,7 +89,7 @@ def test_channels_must_match(follower):
 @needs_gcc
 def test_compiled_c_agrees_with_python(combined, nat, tmp_path):
     save_export(combined, tmp_path / "c.json")
-    e = load_export(tmp_path / "c.json")
+    e = load_export(tmp_path / "c.json", expected_model_hash=None)
     exe = build_combined_harness(e, tmp_path)
     assert build_combined_harness.last_warnings == ""
     inp = _inputs(np.random.default_rng(11), e)

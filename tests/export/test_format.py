@@ -26,7 +26,7 @@ def test_json_round_trip_is_exact(which, follower, ann, nat, tmp_path):
     e = follower if which == "follower" else ann
     path = tmp_path / "c.json"
     checksum = save_export(e, path)
-    back = load_export(path, expected_kind=e.kind, expected_table=nat)
+    back = load_export(path, expected_model_hash=e.model_hash, expected_kind=e.kind, expected_table=nat)
     assert back.to_payload() == e.to_payload() and json.loads(path.read_text())["checksum"] == checksum
     rng = np.random.default_rng(3)
     for x, y in rng.uniform(-2, 2, (200, 2)) * (0.1 if which == "follower" else 1):
@@ -55,16 +55,47 @@ def test_corrupt_or_mismatched_files_are_refused(follower, ann, nat, tmp_path):
              (lambda: write(raw=text.replace(repr(c[0][1]), "NaN", 1)), "non-finite")]
     for writer, msg in cases:
         with pytest.raises(ExportFileError, match=msg):
-            load_export(writer())
+            load_export(writer(), expected_model_hash=None)
     # a consistent checksum over an inconsistent body: refused as malformed
     bad = json.loads(text)
     del bad["checksum"]
     bad["controller"]["channel_gain"] = bad["controller"]["channel_gain"][:-1]
     bad["checksum"] = canonical_checksum(bad)
     with pytest.raises(ExportFileError, match="malformed"):
-        load_export(write(bad))
+        load_export(write(bad), expected_model_hash=None)
     save_export(follower, path)
     with pytest.raises(ExportFileError, match="kind"):
-        load_export(path, expected_kind="acceleration_feedback")
+        load_export(path, expected_model_hash=None, expected_kind="acceleration_feedback")
     with pytest.raises(ExportFileError, match="other limits"):
-        load_export(path, expected_table=table_for_subject("audu2014"))
+        load_export(path, expected_model_hash=None, expected_table=table_for_subject("audu2014"))
+
+
+def test_an_export_of_another_body_is_refused_naming_both_hashes(tmp_path):
+    """The follower export of the audu2014 subject at 70 kg has the same channels: ``expected_table`` alone let
+    it load for audu2014.  The loader checks the model hash against the model it is used with."""
+    from pathlib import Path
+
+    from posturemap.export import PostureFollowerExport
+    from posturemap.model.standing import human_model_hash
+    from posturemap.muscles.hill import SEED002_MUSCLES
+    from posturemap.posture.polymap import fit_polynomial_map
+    shipped = Path(__file__).resolve().parents[2] / "posturemap" / "data" / "subject_audu2014.toml"
+    heavier = tmp_path / "audu2014_70kg.toml"
+    text = shipped.read_text()
+    assert "mass = " in text
+    heavier.write_text("\n".join("mass = 70.0" if ln.startswith("mass = ") else ln for ln in text.splitlines()))
+    mine, other = human_model_hash("audu2014"), human_model_hash(str(heavier))
+    assert mine != other
+    rng = np.random.default_rng(1)
+    x, y = rng.uniform(-0.02, 0.2, 100), rng.uniform(-0.1, 0.1, 100)
+    amap = fit_polynomial_map(x, y, rng.uniform(0, 1, (100, 16)), 3, SEED002_MUSCLES, "1", kind="activation_map",
+                              metadata={"model_hash": other})
+    table = table_for_subject("audu2014")
+    save_export(PostureFollowerExport.from_map(amap, table), tmp_path / "posture_follower.json")
+    with pytest.raises(ExportFileError) as exc:
+        load_export(tmp_path / "posture_follower.json", expected_model_hash=mine, expected_table=table)
+    assert other in str(exc.value) and mine in str(exc.value)
+    back = load_export(tmp_path / "posture_follower.json", expected_model_hash=other, expected_table=table)
+    assert back.model_hash == other and back.metadata["model_hash"] == other
+    with pytest.raises(TypeError, match="expected_model_hash"):            # every caller decides
+        load_export(tmp_path / "posture_follower.json", expected_table=table)
