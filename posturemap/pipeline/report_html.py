@@ -59,15 +59,37 @@ def _slug(text: str) -> str:
     return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")[:60] or "section"
 
 
+_SCHEME = re.compile(r"^([A-Za-z][A-Za-z0-9+.-]*):")
+SAFE_SCHEMES = ("http", "https")      # besides relative and fragment links
+
+
+def safe_href(url: str) -> str | None:
+    """``url`` if a report may link to it (http(s), relative or a fragment), else None: a caption's
+    ``[x](javascript:...)`` must not become a clickable script.  Checked as a browser reads it (entities
+    decoded, control characters and blanks dropped)."""
+    seen = re.sub(r"[\x00-\x20\x7f]", "", html.unescape(url))
+    m = _SCHEME.match(seen)
+    if m is None:
+        return None if seen.startswith("\\") or ":" in seen.split("/", 1)[0] else url
+    return url if m.group(1).lower() in SAFE_SCHEMES else None
+
+
+def _link(m) -> str:
+    label, url = m.group(1), html.unescape(m.group(2))
+    href = safe_href(url)
+    return label if href is None else f'<a href="{html.escape(href)}">{label}</a>'
+
+
 def inline(text: str) -> str:
-    """One line of markdown (code, bold, italic, links) as escaped HTML."""
+    """One line of markdown (code, bold, italic, links) as escaped HTML; a link other than http(s), relative or a
+    fragment (:func:`safe_href`) keeps its text only."""
     out = []
     for i, part in enumerate(text.split("`")):
         if i % 2:
             out.append(f"<code>{html.escape(part)}</code>")
             continue
         s = html.escape(part, quote=False)
-        s = re.sub(r"\[([^\]]+)\]\(([^)\s]+)\)", lambda m: f'<a href="{html.escape(m.group(2))}">{m.group(1)}</a>', s)
+        s = re.sub(r"\[([^\]]+)\]\(([^)\s]+)\)", _link, s)
         s = re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", s)
         s = re.sub(r"(?<![\w*])\*(?!\s)([^*]+?)(?<!\s)\*(?![\w*])", r"<em>\1</em>", s)
         out.append(s)

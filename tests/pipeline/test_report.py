@@ -3,6 +3,8 @@
 import json
 import re
 
+import pytest
+
 from posturemap.infra.artifacts import atomic_write_text
 from posturemap.pipeline.report import collect, write_report
 from posturemap.pipeline.report_html import markdown_to_html
@@ -80,3 +82,18 @@ def test_the_run_line_names_what_the_results_cost_from_the_ledger():
     assert "total 0.5 s (audu2014/gain_search 0.1 s)" in line
     assert "cost to compute" in line and "155 s (audu2014/gain_search 155 s)" in line and "export" not in line.split("cost")[1]
     assert "ledger" not in run_summary({**manifest, "stage_compute_s": {}})
+
+
+@pytest.mark.parametrize("url", ["javascript:alert(1)", "JavaScript:alert(1)", "java\tscript:alert(1)",
+                                 "javascript&#58;alert(1)", "&#106;avascript:alert(1)", "data:text/html,<b>x</b>",
+                                 "vbscript:x", "file:///etc/passwd", " javascript:alert(1)"])
+def test_report_links_allow_only_http_relative_and_fragments(url):
+    """``[x](javascript:...)`` in a caption or a table cell became a clickable javascript: link in REPORT.html."""
+    from posturemap.pipeline.report_html import inline
+    for h in (inline(f"see [x]({url}) here"), markdown_to_html(f"| a |\n|---|\n| [x]({url}) |\n")):
+        assert "<a " not in h.replace("<a>", ""), h
+        assert "x" in h
+    for ok in ("https://example.org/a?b=1&c=2", "http://x.org", "figures/fig1.png", "#run", "../REPORT.md"):
+        h = inline(f"[y]({ok})")
+        assert h.startswith('<a href="') and h.endswith(">y</a>"), h
+    assert inline("[y](https://example.org/a?b=1&c=2)") == '<a href="https://example.org/a?b=1&amp;c=2">y</a>'
