@@ -173,9 +173,17 @@ def gait2392_postures(model, zs) -> list[dict]:
 
 
 # --- gait2392 side (OpenSim, child process) --------------------------------------------------
+def import_opensim():
+    """``opensim``, with its log file off: by default OpenSim writes ``opensim.log`` into the folder of each model
+    it loads (a read-only shared reference folder, the user's data); its messages still reach stderr."""
+    import opensim as osim
+    osim.Logger.removeFileSink()
+    return osim
+
+
 def _opensim_peer(request_path: str, result_path: str) -> None:
     """Runs in the child process: load, scale and evaluate gait2392 (see gait2392_side)."""
-    import opensim as osim
+    osim = import_opensim()
 
     req = json.loads(Path(request_path).read_text())
     model = osim.Model(req["osim"])

@@ -277,6 +277,7 @@ def export_osim(model, muscles: MuscleSet, path) -> Path:
 _PEER = r'''
 import json, sys
 import opensim as osim
+osim.Logger.removeFileSink()          # no opensim.log beside the model (see gait2392_check.import_opensim)
 req = json.load(open(sys.argv[1]))
 model = osim.Model(req["osim"])
 state = model.initSystem()
