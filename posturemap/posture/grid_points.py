@@ -48,9 +48,15 @@ class GridSpec:
                 raise ValueError(f"grid {name} = {getattr(self, name)} m is beyond 0.5 m from neutral")
 
     def offsets(self) -> tuple[np.ndarray, np.ndarray]:
+        """The AP and ML offsets (m): ``min, min + step, ...`` up to the last one not beyond ``max``.
+
+        Every point lies within the requested range.  When the step does not divide the range the last
+        point falls short of ``max`` (by less than a step; ``max`` itself is not added: the spacing stays
+        uniform); a range that is a whole number of steps up to 1e-9 step (0.22 / 0.02 in floating point)
+        ends on ``max``."""
         def axis(lo, hi):
-            n = int(round((hi - lo) / self.step)) + 1
-            return np.round(lo + self.step * np.arange(n), 10)
+            n = int(np.floor((hi - lo) / self.step + 1e-9)) + 1
+            return np.round(np.minimum(lo + self.step * np.arange(n), hi), 10)
         return axis(self.ap_min, self.ap_max), axis(self.ml_min, self.ml_max)
 
 
@@ -170,9 +176,14 @@ def base_record(model: StandingModel, neutral: PostureSolution, i_ap: int, j_ml:
     inside = model.distance_inside_support(target)
     record["distance_inside_support"] = inside
     if inside < 0:
-        record["reason"] = (f"CoM target outside the base of support by {-inside * 100:.1f} cm: "
+        record["reason"] = (f"CoM target outside the base of support by {_distance(-inside)}: "
                             "no static posture can hold it (not solved)")
     return record, target
+
+
+def _distance(d_m: float) -> str:
+    """A positive distance (m) with digits enough to be non-zero: "1.2 cm", "0.064 mm" (not "0.0 cm")."""
+    return f"{d_m * 100:.1f} cm" if d_m >= 0.001 else f"{d_m * 1000:.2g} mm"
 
 
 def posture_fields(model: StandingModel, sol: PostureSolution, target: np.ndarray) -> dict:

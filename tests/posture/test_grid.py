@@ -10,7 +10,7 @@ from posturemap.posture.grid import GridSettings, GridSpec, ModelSpec, feasible_
 from posturemap.model.standing import human_model
 
 SPEC = ModelSpec("human", "audu2014")
-SMALL = GridSpec(ap_min=0.0, ap_max=0.22, ml_min=-0.08, ml_max=0.08, step=0.08)   # 4 AP x 3 ML
+SMALL = GridSpec(ap_min=0.0, ap_max=0.24, ml_min=-0.08, ml_max=0.08, step=0.08)   # 4 AP x 3 ML
 FEW = GridSettings(n_starts=3, method="multistart")
 
 
@@ -185,3 +185,25 @@ def test_an_edited_point_file_is_recomputed_not_used(tmp_path, caplog):
     assert "damaged grid point" in caplog.text
     assert [p["feasible"] for p in again["points"]] == [p["feasible"] for p in first["points"]]
     assert [p["z"] for p in again["points"]] == [p["z"] for p in first["points"]]
+
+
+@pytest.mark.parametrize("spec, ap, ml", [
+    (GridSpec(ap_max=0.22, step=0.04), [0.0, 0.04, 0.08, 0.12, 0.16, 0.20], [-0.1, -0.06, -0.02, 0.02, 0.06, 0.1]),
+    (GridSpec(ap_max=0.5, ml_min=0.0, ml_max=0.0, step=0.3), [0.0, 0.3], [0.0]),
+    (GridSpec(ap_min=-0.05, ap_max=0.05, ml_min=-0.1, ml_max=0.1, step=0.03), [-0.05, -0.02, 0.01, 0.04],
+     [-0.1, -0.07, -0.04, -0.01, 0.02, 0.05, 0.08]),
+    (GridSpec(), [round(0.02 * k, 10) for k in range(12)], [round(-0.1 + 0.02 * k, 10) for k in range(11)]),
+], ids=["step-0.04", "step-0.3", "step-0.03", "default"])
+def test_grid_points_stay_within_the_requested_range(spec, ap, ml):
+    """``--step 0.04`` solved AP offsets up to 0.24 m with ap_max 0.22; GridSpec(ap_max=0.5, step=0.3) gave 0.6."""
+    a, m = spec.offsets()
+    np.testing.assert_allclose(a, ap, atol=1e-12)
+    np.testing.assert_allclose(m, ml, atol=1e-12)
+    assert a.max() <= spec.ap_max and m.max() <= spec.ml_max and a.min() >= spec.ap_min and m.min() >= spec.ml_min
+
+
+def test_the_outside_support_reason_is_never_zero_cm():
+    """A row 0.064 mm past the toes read "outside the base of support by 0.0 cm"."""
+    from posturemap.posture.grid_points import _distance
+    assert _distance(0.064e-3) == "0.064 mm" and _distance(0.0123) == "1.2 cm" and _distance(0.001) == "0.1 cm"
+    assert _distance(3e-7) == "0.0003 mm"
