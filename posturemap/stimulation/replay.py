@@ -9,10 +9,16 @@ newline (an interrupted run) is dropped and reported as ``truncated``; any
 other malformed line is an error naming the line.
 
 The command prints a summary (frames, duration, sequence gaps, flag counts,
-per-channel pulse-width range), can check every frame against a subject's
-channel limits and a rate limit (``--check``, ``--rate-limit``; exit status 1
-on a violation), and can stream the frames again to a loopback UDP port in
-the stimulator's frame format (``--udp PORT``, at ``--speed`` times real time).
+per-channel pulse-width range) and checks every frame (exit status 1 on a
+violation): finite times and pulse widths, times that never run backwards,
+no repeated or backward sequence numbers (a duplicated frame), and -- by
+default -- the stimulator's time-based rate limit (:func:`check_log`: the
+Stimulator's own time rule, :class:`~.stimulator.FrameClock`, and its defaults,
+1000 µs/s over min(dt, 0.05 s), a bad-time frame by the bounded exception;
+``--rate-limit`` µs/s, ``--frame-period``, ``--watchdog`` give the stimulator's
+settings).  ``--check SUBJECT`` adds the channel limits of the subject's table.
+It can stream the frames again to a loopback UDP port in the stimulator's
+frame format (``--udp PORT``, at ``--speed`` times real time).
 """
 
 from __future__ import annotations
@@ -28,7 +34,8 @@ import numpy as np
 
 from .adapters import table_for_subject
 from .sinks import CSV_FIXED_COLUMNS, LOG_SCHEMA, LOG_SCHEMA_VERSION, UdpSink
-from .stimulator import Flag, Frame, flag_names
+from .stimulator import (DEFAULT_FRAME_PERIOD_S, DEFAULT_MAX_FRAME_GAP_S, DEFAULT_RATE_LIMIT_US_PER_S,
+                         DEFAULT_WATCHDOG_S, Flag, Frame, FrameClock, flag_names)
 from ..infra.errors import PosturemapError
 
 
@@ -92,7 +99,10 @@ def _parse_jsonl(lines, path):
         raise LogError(f"{path}: not a stimulator log (schema {schema!r})")
     if head.get("schema_version") != LOG_SCHEMA_VERSION:
         raise LogError(f"{path}: unsupported log schema_version {head.get('schema_version')!r}")
-    names = tuple(head["channels"])
+    names = head.get("channels")
+    if not isinstance(names, list) or not names or not all(isinstance(n, str) and n for n in names):
+        raise LogError(f"{path}:1: the header's 'channels' must list the channel names, got {names!r}")
+    names = tuple(names)
     frames = []
     for i, line in enumerate(lines[1:], start=2):
         try:
@@ -163,11 +173,62 @@ def summarise(log: StimLog) -> dict:
             "channels": {n: _finite_range(pw[:, j]) if len(log) else {} for j, n in enumerate(log.channel_names)}}
 
 
-def check_log(log: StimLog, table=None, rate_limit_us_per_frame=None) -> list:
+@dataclasses.dataclass(frozen=True)
+class RateContract:
+    """The stimulator settings a log is checked against (defaults: the Stimulator's): rate limit (µs/s),
+    nominal frame period, largest trusted frame gap and watchdog timeout (s)."""
+    rate_limit_us_per_s: float = DEFAULT_RATE_LIMIT_US_PER_S
+    frame_period_s: float = DEFAULT_FRAME_PERIOD_S
+    max_frame_gap_s: float = DEFAULT_MAX_FRAME_GAP_S
+    watchdog_timeout_s: float = DEFAULT_WATCHDOG_S
+
+    def __post_init__(self):
+        for name in ("rate_limit_us_per_s", "frame_period_s", "max_frame_gap_s", "watchdog_timeout_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+
+    @property
+    def bad_time_step_s(self) -> float:
+        """The bounded exception of a bad-time frame (as :attr:`Stimulator.bad_time_step_s`)."""
+        return self.frame_period_s * min(1.0, self.frame_period_s / self.watchdog_timeout_s)
+
+
+def rate_violations(log: StimLog, contract: RateContract) -> list:
+    """Frames whose step exceeds the stimulator's time-based rate limit: at most rate x min(dt, P) on a good
+    frame time, rate x the bounded exception on a bad one (the Stimulator's own :class:`FrameClock`).  The
+    first frame is not checked (the output before it is not in the log)."""
+    out, pw = [], log.pulse_widths()
+    clock = FrameClock(contract.frame_period_s, contract.max_frame_gap_s)
+    for k, f in enumerate(log.frames):
+        dt, bad, _ = clock.tick(f.t if np.isfinite(f.t) else None)
+        if k == 0:
+            continue
+        h = contract.bad_time_step_s if bad else min(dt, contract.frame_period_s)
+        allowed = contract.rate_limit_us_per_s * h
+        step = np.abs(pw[k] - pw[k - 1])
+        for j in np.nonzero(np.isfinite(step) & (step > allowed * (1 + 1e-12) + 1e-9))[0]:
+            out.append(f"frame {f.seq} t={f.t}: {log.channel_names[j]} changed by {step[j]:.6g} us in "
+                       + (f"a bad-time frame (allowed {allowed:.6g} us)" if bad else
+                          f"{dt:.6g} s (allowed {allowed:.6g} us at {contract.rate_limit_us_per_s:g} us/s)"))
+    return out
+
+
+def check_log(log: StimLog, table=None, contract: RateContract | None = RateContract()) -> list:
     """Violations (empty when the log is safe): a non-finite time or pulse width, a time that runs backwards,
-    and (given a table / rate limit) a pulse width outside its channel's limits or a step above the limit."""
+    a repeated or backward sequence number (a duplicated frame), a step above the stimulator's time-based
+    rate limit (``contract``; None: not checked) and (given a table) a pulse width outside its channel's
+    limits."""
     out, pw = [], log.pulse_widths()
     t = np.array([f.t for f in log.frames], dtype=float)
+    for a, b in zip(log.frames, log.frames[1:]):
+        step = (int(b.seq) - int(a.seq)) % 2**32
+        if step == 0:
+            out.append(f"frame {b.seq} t={b.t}: sequence number repeated"
+                       + (" (a duplicated frame)" if b.t == a.t or not (np.isfinite(a.t) or np.isfinite(b.t))
+                          else ""))
+        elif step > 2**31:
+            out.append(f"frame {b.seq} t={b.t}: sequence number runs backwards after {a.seq}")
     for i in np.nonzero(~np.isfinite(t))[0]:
         out.append(f"frame {log[i].seq}: time {t[i]} is not a finite number")
     for i in np.nonzero(np.diff(t) < 0)[0]:
@@ -181,11 +242,8 @@ def check_log(log: StimLog, table=None, rate_limit_us_per_frame=None) -> list:
         for i, j in zip(*np.nonzero((pw < table.pw_min) | (pw > table.pw_max))):
             out.append(f"frame {log[i].seq} t={log[i].t}: {log.channel_names[j]} = {pw[i, j]} us outside "
                        f"[{table.pw_min[j]}, {table.pw_max[j]}]")
-    if rate_limit_us_per_frame is not None and len(log) > 1:
-        step = np.abs(np.diff(pw, axis=0))
-        for i, j in zip(*np.nonzero(np.isfinite(step) & (step > rate_limit_us_per_frame + 1e-9))):
-            out.append(f"frame {log[i + 1].seq}: {log.channel_names[j]} changed by {step[i, j]} us "
-                       f"> {rate_limit_us_per_frame} us")
+    if contract is not None:
+        out += rate_violations(log, contract)
     return out
 
 
@@ -226,14 +284,31 @@ def _speed(text: str) -> float:
     return speed
 
 
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="posturemap replay", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("log", type=Path, help="a stimulator log (.csv or .jsonl)")
     p.add_argument("--check", metavar="SUBJECT", default=None,
                    help="check every frame against this subject's channel table (shipped name or TOML)")
-    p.add_argument("--rate-limit", type=float, default=None, metavar="US",
-                   help="check that no channel changes by more than US microseconds between frames")
+    p.add_argument("--rate-limit", type=_positive, default=DEFAULT_RATE_LIMIT_US_PER_S, metavar="US_PER_S",
+                   help="the stimulator's rate limit, us per s of frame time: no channel may move more than "
+                        f"US_PER_S x min(dt, frame period) per frame (default {DEFAULT_RATE_LIMIT_US_PER_S:g})")
+    p.add_argument("--frame-period", type=_positive, default=DEFAULT_FRAME_PERIOD_S, metavar="S",
+                   help=f"the stimulator's nominal frame period (default {DEFAULT_FRAME_PERIOD_S:g} s)")
+    p.add_argument("--max-frame-gap", type=_positive, default=DEFAULT_MAX_FRAME_GAP_S, metavar="S",
+                   help=f"the stimulator's largest trusted frame gap (default {DEFAULT_MAX_FRAME_GAP_S:g} s)")
+    p.add_argument("--watchdog", type=_positive, default=DEFAULT_WATCHDOG_S, metavar="S",
+                   help=f"the stimulator's watchdog timeout (default {DEFAULT_WATCHDOG_S:g} s)")
     p.add_argument("--udp", type=_port, default=None, metavar="PORT", help="stream the frames to 127.0.0.1:PORT")
     p.add_argument("--host", default=None, metavar="ADDRESS",
                    help="send the --udp stream to ADDRESS instead of loopback 127.0.0.1 (an explicit choice to "
@@ -249,7 +324,8 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         log = read_log(args.log)
-        problems = check_log(log, table_for_subject(args.check) if args.check else None, args.rate_limit)
+        contract = RateContract(args.rate_limit, args.frame_period, args.max_frame_gap, args.watchdog)
+        problems = check_log(log, table_for_subject(args.check) if args.check else None, contract)
     except (ValueError, OSError) as exc:
         print(f"posturemap replay: error: {exc}", file=sys.stderr)
         return 2

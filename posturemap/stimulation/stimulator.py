@@ -179,6 +179,40 @@ def _real_array(value):
         return None
 
 
+class FrameClock:
+    """The time rule (module docstring) on a stream of frame times: :meth:`tick` gives each frame's elapsed
+    time ``dt`` (s), whether its time is bad, and whether it re-synced.  The :class:`Stimulator` and
+    ``posturemap replay --check`` (:mod:`.replay`) both run it, so a log is checked by the same rule."""
+
+    def __init__(self, frame_period_s: float, max_frame_gap_s: float):
+        self.frame_period_s, self.max_frame_gap_s = frame_period_s, max_frame_gap_s
+        self.reset()
+
+    def reset(self) -> None:
+        self.last_t = None              # the last good frame time
+        self.cand_t = None              # the previous frame's time, if it was finite and refused
+
+    def tick(self, t) -> tuple[float, bool, bool]:
+        """``(dt, bad, resync)`` for the frame time ``t`` (a float, or None when not a real number)."""
+        period, cand = self.frame_period_s, self.cand_t
+        self.cand_t = None
+        if t is None or not math.isfinite(t):
+            return period, True, False
+        if self.last_t is None:
+            self.last_t = t
+            return period, False, False
+        dt = t - self.last_t
+        resync = False
+        if not (0.0 < dt <= self.max_frame_gap_s):
+            dt = math.nan if cand is None else t - cand
+            if not (0.0 < dt <= self.max_frame_gap_s):
+                self.cand_t = t
+                return period, True, False
+            resync = True
+        self.last_t = t
+        return dt, False, resync
+
+
 @dataclasses.dataclass(frozen=True)
 class Frame:
     """One stimulator update: time (s), sequence number, pulse width per channel (µs), flags."""
@@ -255,8 +289,7 @@ class Stimulator:
         self._pw = self.baseline.copy()
         self._seq = 0
         self._started = False
-        self._last_t = None              # the last good frame time
-        self._cand_t = None              # the previous frame's time, if it was finite and refused
+        self._clock = FrameClock(self.frame_period_s, self.max_frame_gap_s)
         self._since_valid = 0.0          # stimulator time since the last valid command (or the first frame)
         self._last_valid = None
 
@@ -266,22 +299,10 @@ class Stimulator:
 
     def _tick(self, t):
         """The frame's elapsed time (s) and flags (0 or BAD_TIME) under the time rule; updates the clock."""
-        period, cand = self.frame_period_s, self._cand_t
-        self._cand_t = None
-        if t is None or not math.isfinite(t):
-            return period, _BAD_TIME
-        if self._last_t is None:
-            self._last_t = t
-            return period, 0
-        dt = t - self._last_t
-        if not (0.0 < dt <= self.max_frame_gap_s):
-            dt = math.nan if cand is None else t - cand
-            if not (0.0 < dt <= self.max_frame_gap_s):
-                self._cand_t = t
-                return period, _BAD_TIME
+        dt, bad, resync = self._clock.tick(t)
+        if resync:
             self._since_valid = math.inf          # re-synced: the time since the last valid command is unknown
-        self._last_t = t
-        return dt, 0
+        return dt, (_BAD_TIME if bad else 0)
 
     def _validate(self, t, command, command_t):
         """The usable command (clipped later) or None, and the flags (an int) explaining a refusal."""

@@ -356,7 +356,7 @@ def test_file_logs_round_trip_exactly(nat, tmp_path, sink_cls, ext):
     assert log.frames == frames                       # exact floats, same flags and seq
     s = summarise(log)
     assert s["frames"] == 30 and s["seq_gaps"] == 0 and s["flag_counts"]["RATE_LIMITED"] > 0
-    assert check_log(log, nat, 50.0) == []
+    assert check_log(log, nat) == []
     # an interrupted write: the partial last line is dropped and reported
     text = path.read_text()
     path.write_text(text[:-7])
@@ -444,7 +444,7 @@ def test_real_time_loop_watchdog_when_the_controller_stops(nat):
 def test_replay_command(nat, tmp_path, capsys):
     path = tmp_path / "run.jsonl"
     frames = _run_with_sinks(nat, [JsonlSink(path)])
-    assert replay_main([str(path), "--check", "nataraj2012", "--rate-limit", "50", "--json"]) == 0
+    assert replay_main([str(path), "--check", "nataraj2012", "--rate-limit", "1000", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["frames"] == 30 and out["violations"] == 0
     with UdpReceiver() as rx:
@@ -461,7 +461,7 @@ def test_replay_command(nat, tmp_path, capsys):
     cells[4 + nat.names.index("LTA")] = "200.0"
     lines[1] = ",".join(cells)
     bad.write_text("\n".join(lines))
-    assert replay_main([str(bad), "--check", "nataraj2012", "--rate-limit", "50"]) == 1
+    assert replay_main([str(bad), "--check", "nataraj2012", "--rate-limit", "1000"]) == 1
     err = capsys.readouterr().err
     assert "LTA = 200.0 us outside" in err and "changed by" not in err     # one frame: no rate to check
     assert replay_main([str(tmp_path / "nothing.csv")]) == 2
