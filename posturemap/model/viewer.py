@@ -65,8 +65,10 @@ def start_meshcat_server(host: str = LOOPBACK):
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parents[2])          # the folder holding the posturemap package
     env["PYTHONPATH"] = os.pathsep.join([root] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-    proc = subprocess.Popen([sys.executable, "-u", "-m", "posturemap.model.meshcat_server", "--host", str(host)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, start_new_session=True)
+    # stdin: a pipe only this process holds; the server exits when it closes, however this process ends
+    proc = subprocess.Popen([sys.executable, "-u", "-m", "posturemap.model.meshcat_server", "--host", str(host),
+                             "--exit-with-stdin"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, env=env, start_new_session=True)
     urls = {}
     while len(urls) < 2:
         line = proc.stdout.readline().decode("utf-8").strip()
@@ -91,7 +93,7 @@ def _shutdown(viewer: meshcat.Visualizer) -> None:
         if proc.poll() is None:
             proc.kill()
         proc.wait(timeout=10)
-        for pipe in (proc.stdout, proc.stderr):
+        for pipe in (proc.stdin, proc.stdout, proc.stderr):
             if pipe is not None:
                 pipe.close()
         window.server_proc = None

@@ -162,3 +162,51 @@ def test_mesh_robot(server_procs):
     cmds = V.scene_commands(V.animation_html(talos, [z, z]))
     objects = {c["path"] for c in cmds if c["type"] == "set_object"}
     assert {f"/meshcat/talos/visuals/{g.name}" for g in gm.geometryObjects} <= objects
+
+
+_PARENT = """
+import sys, time
+from posturemap.model.viewer import start_meshcat_server
+proc, zmq_url, web_url = start_meshcat_server()
+print(proc.pid, zmq_url, web_url, flush=True)
+time.sleep(120)
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split(")")[-1].split()[0] != "Z"       # a zombie has exited
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP", "SIGKILL"])
+def test_the_meshcat_server_dies_with_its_parent(sig, tmp_path):
+    """The viewer's server was left listening on 127.0.0.1:6000/7000 when the viewer's process got SIGTERM,
+    SIGHUP (the terminal closed) or SIGKILL: it exits when the pipe only its parent holds closes."""
+    import signal
+    import socket
+    import subprocess
+    import sys
+    import time
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    parent = subprocess.Popen([sys.executable, "-c", _PARENT], stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        pid, zmq_url, web_url = parent.stdout.readline().split()
+        pid, port = int(pid), int(web_url.rsplit(":", 1)[1].split("/")[0])
+        assert _alive(pid)
+        socket.create_connection(("127.0.0.1", port), timeout=5).close()      # listening
+        parent.send_signal(getattr(signal, sig))
+        parent.wait(timeout=10)
+        deadline = time.monotonic() + 10
+        while _alive(pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _alive(pid), f"the meshcat server {pid} outlived its parent ({sig})"
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait()
+        with contextlib.suppress(NameError, ProcessLookupError):
+            if _alive(pid):
+                os.kill(pid, 9)
