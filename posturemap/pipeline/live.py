@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..model.standing import human_model_hash
 from ..export import load_export
 from ..export.combined import INPUTS as COMBINED_INPUTS
 from ..infra.errors import PosturemapError
@@ -103,7 +104,8 @@ def run_live(export_path, subject, port: str, *, armed: bool, inputs: str = SWAY
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise LiveInputError(f"duration must be a positive number of seconds, got {duration_s!r}")
     table = table_for_subject(subject)
-    export = load_export(export_path, expected_table=table)
+    # the export must have been made for this subject's body (its model hash), not only for its channels
+    export = load_export(export_path, expected_model_hash=human_model_hash(subject), expected_table=table)
     if export.kind not in INPUT_NAMES:
         raise LiveInputError(f"{export_path}: cannot run a {export.kind!r} export live")
     names = INPUT_NAMES[export.kind]

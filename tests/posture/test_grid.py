@@ -10,7 +10,7 @@ from posturemap.posture.grid import GridSettings, GridSpec, ModelSpec, feasible_
 from posturemap.model.standing import human_model
 
 SPEC = ModelSpec("human", "audu2014")
-SMALL = GridSpec(ap_min=0.0, ap_max=0.22, ml_min=-0.08, ml_max=0.08, step=0.08)   # 4 AP x 3 ML
+SMALL = GridSpec(ap_min=0.0, ap_max=0.24, ml_min=-0.08, ml_max=0.08, step=0.08)   # 4 AP x 3 ML
 FEW = GridSettings(n_starts=3, method="multistart")
 
 
@@ -89,12 +89,16 @@ def test_changed_inputs_do_not_reuse(tmp_path):
 
 
 def test_incomplete_or_foreign_grid_file_is_refused(tmp_path, small_grid):
+    from posturemap.infra.artifacts import write_verified_json
     bad = dict(small_grid, complete=False)
-    (tmp_path / "g.json").write_text(json.dumps(bad))
+    write_verified_json(tmp_path / "g.json", bad)
     with pytest.raises(ValueError, match="incomplete"):
         load_grid(tmp_path / "g.json")
-    (tmp_path / "g.json").write_text('{"schema": "other"}')
+    write_verified_json(tmp_path / "g.json", {"schema": "other"})
     with pytest.raises(ValueError, match="schema"):
+        load_grid(tmp_path / "g.json")
+    (tmp_path / "g.json").write_text(json.dumps(dict(small_grid, complete=False)))      # no checksum
+    with pytest.raises(ValueError, match="no checksum"):
         load_grid(tmp_path / "g.json")
     (tmp_path / "g.json").write_text('{"schema": ')
     with pytest.raises(ValueError, match="cannot read"):
@@ -153,11 +157,13 @@ def test_version_1_grid_file_still_loads(tmp_path, small_grid):
         for k in ("method", "checked", "check"):
             p.pop(k)
     old["summary"].pop("method")
-    (tmp_path / "v1.json").write_text(json.dumps(old))
+    from posturemap.infra.artifacts import write_verified_json
+    old.pop("checksum", None)
+    write_verified_json(tmp_path / "v1.json", old)
     grid = load_grid(tmp_path / "v1.json")
     assert all(p["method"] == "multistart" and p["checked"] is False for p in grid["points"])
     assert grid["summary"]["method"] == "multistart"
-    (tmp_path / "v9.json").write_text(json.dumps(dict(old, schema_version=9)))
+    write_verified_json(tmp_path / "v9.json", dict(old, schema_version=9))
     with pytest.raises(ValueError, match="schema version"):
         load_grid(tmp_path / "v9.json")
 
@@ -179,3 +185,25 @@ def test_an_edited_point_file_is_recomputed_not_used(tmp_path, caplog):
     assert "damaged grid point" in caplog.text
     assert [p["feasible"] for p in again["points"]] == [p["feasible"] for p in first["points"]]
     assert [p["z"] for p in again["points"]] == [p["z"] for p in first["points"]]
+
+
+@pytest.mark.parametrize("spec, ap, ml", [
+    (GridSpec(ap_max=0.22, step=0.04), [0.0, 0.04, 0.08, 0.12, 0.16, 0.20], [-0.1, -0.06, -0.02, 0.02, 0.06, 0.1]),
+    (GridSpec(ap_max=0.5, ml_min=0.0, ml_max=0.0, step=0.3), [0.0, 0.3], [0.0]),
+    (GridSpec(ap_min=-0.05, ap_max=0.05, ml_min=-0.1, ml_max=0.1, step=0.03), [-0.05, -0.02, 0.01, 0.04],
+     [-0.1, -0.07, -0.04, -0.01, 0.02, 0.05, 0.08]),
+    (GridSpec(), [round(0.02 * k, 10) for k in range(12)], [round(-0.1 + 0.02 * k, 10) for k in range(11)]),
+], ids=["step-0.04", "step-0.3", "step-0.03", "default"])
+def test_grid_points_stay_within_the_requested_range(spec, ap, ml):
+    """``--step 0.04`` solved AP offsets up to 0.24 m with ap_max 0.22; GridSpec(ap_max=0.5, step=0.3) gave 0.6."""
+    a, m = spec.offsets()
+    np.testing.assert_allclose(a, ap, atol=1e-12)
+    np.testing.assert_allclose(m, ml, atol=1e-12)
+    assert a.max() <= spec.ap_max and m.max() <= spec.ml_max and a.min() >= spec.ap_min and m.min() >= spec.ml_min
+
+
+def test_the_outside_support_reason_is_never_zero_cm():
+    """A row 0.064 mm past the toes read "outside the base of support by 0.0 cm"."""
+    from posturemap.posture.grid_points import _distance
+    assert _distance(0.064e-3) == "0.064 mm" and _distance(0.0123) == "1.2 cm" and _distance(0.001) == "0.1 cm"
+    assert _distance(3e-7) == "0.0003 mm"

@@ -447,8 +447,18 @@ def test_replay_to_the_device_goes_through_the_safety_layer(tmp_path, capsys):
     rta = [u[1][1] for u in emu.updates()]    # device channel 1 = RTA at 30 mA
     assert rta == [0, 0, 50, 100, 150, 200, 200, 200, 200, 200, 200, 200]   # rate limited, not the jump
     assert "ARMED: will stimulate" in out and emu.commands()[-1] == "STOP_CHANNEL_LIST"
+    with RehaStim2Emulator() as emu:           # the jump breaks the time-based rate limit: refused, nothing sent
+        code, _ = _cli(capsys, "replay", str(log), "--rehastim", emu.port, "--check", str(subject), "--arm")
+        time.sleep(0.1)
+    assert code == 1 and emu.received == []
+    ramp = tmp_path / "ramp.jsonl"             # within the rate limit (50 us per 50-ms frame = 1000 us/s)
+    sink = JsonlSink(ramp)
+    sink.start(TABLE.names)
+    for k in range(12):
+        sink.write(Frame(0.05 * k, k, (30.0, 0.0, min(200.0, 50.0 * max(0, k - 1)), 0.0)))
+    sink.close()
     with RehaStim2Emulator() as emu:           # not armed: the plan, nothing sent
-        code, out = _cli(capsys, "replay", str(log), "--rehastim", emu.port, "--check", str(subject))
+        code, out = _cli(capsys, "replay", str(ramp), "--rehastim", emu.port, "--check", str(subject))
         time.sleep(0.1)
     assert code == 0 and "NOT ARMED" in out and emu.received == []
 
@@ -459,9 +469,11 @@ def _follower(tmp_path):
     muscles = ("soleus_r", "soleus_l", "tibant_r", "tibant_l")
     coef = np.zeros((4, 3))
     coef[:, 0], coef[0, 1] = 0.3, 4.0            # soleus_r activation rises with the AP CoM (1/m)
+    from posturemap.model.standing import human_model_hash
     e = PostureFollowerExport(1, coef, muscles, {"x_min": 0.0, "x_max": 0.1, "y_min": -0.05, "y_max": 0.05},
                               ActivationAdapter(TABLE, muscles).gain,
-                              PostureFollowerExport._table_channels(TABLE, None))
+                              PostureFollowerExport._table_channels(TABLE, None),
+                              {"model_hash": human_model_hash(_subject_file(tmp_path))})   # made for the bench body
     path = tmp_path / "follower.json"
     save_export(e, path)
     return e, path
