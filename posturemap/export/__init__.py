@@ -9,6 +9,8 @@
 * :mod:`.build`        -- writing the sources (atomically), compiling them with gcc, running the harnesses.
 * :mod:`.combined`     -- the combined controller (follower + acceleration feedback on the deviation from the
   commanded CoM acceleration): :class:`CombinedExport`, its C and harness.
+
+May import the layers below it: infra to trajopt.
 """
 
 from .build import (build_harness, build_safety_harness, run_harness, run_safety_harness, write_c,

@@ -1,5 +1,7 @@
 """Stimulation: the channel table (recruitment, limits), the stimulator's safety layer, adapters from
-controller outputs to pulse widths, frame sinks (CSV, JSON lines, UDP) and log replay."""
+controller outputs to pulse widths, frame sinks (CSV, JSON lines, UDP) and log replay.
+May import the layers below it: infra, config, model, posture, muscles.
+"""
 from .adapters import ActivationAdapter, pulse_widths_from_normalised, table_for_subject
 from .channels import Channel, ChannelError, ChannelTable, channel_table
 from .sinks import (CSV_FIXED_COLUMNS, LOG_SCHEMA, LOG_SCHEMA_VERSION, UDP_MAGIC, UDP_VERSION, CsvSink, FrameFormatError,

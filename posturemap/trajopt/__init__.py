@@ -76,7 +76,7 @@ two optimal ramps.  Dynamic activation map (:mod:`posturemap.control.dynamic_map
 re-exported here): optimal activations fitted to CoM position (seed 002's cubic
 basis) and velocity (linear terms), run as a controller.
 
-Modules (each imports only those listed before it):
+The package may import the layers below it: infra to feedback.  Modules (each imports only those listed before it):
 
 * :mod:`.problem` -- :class:`PostureShiftProblem`, :class:`TrajOptWeights`, :class:`TrajOptError`, :func:`grid_posture`
 * :mod:`.physics` -- one node's CasADi physics (:func:`node_physics`, :func:`activation_rate_expr`)
