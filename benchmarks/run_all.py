@@ -1,13 +1,14 @@
-"""Run every benchmark script (each in its own process, with ``--json``) and write the README's table.
+"""Run every benchmark script (each in its own process, with ``--json``) and write the benchmark table.
 
     python benchmarks/run_all.py [--rounds 3] [--quick] [--only bench_grid ...] [--out benchmarks/results.md]
-                                 [--readme README.md]
+                                 [--readme PAGE.md]
 
 Each script times its contenders in interleaved rounds against the baseline it names (see
 ``benchmarks/_rounds.py``); this collects their comparisons into one markdown table -- what is
 compared, the min and median ratio (baseline / ours: > 1 means ours is faster), rounds, BLAS
-threads, date, machine -- written to ``--out`` (and its JSON next to it), and with ``--readme``
-put into the README between the ``<!-- benchmarks:begin -->`` / ``<!-- benchmarks:end -->`` markers.
+threads, date, machine -- written to ``--out`` (default ``benchmarks/results.md``, the table's one copy,
+which the README and ``docs/benchmarks.md`` link to; its JSON next to it).  ``--readme PAGE`` also puts it
+into a page between the ``<!-- benchmarks:begin -->`` / ``<!-- benchmarks:end -->`` markers.
 A comparison a script could not make (a missing peer) is listed with the reason; a script that
 fails is listed with its exit status, and the others still run.
 
@@ -96,7 +97,7 @@ def render(results: list[dict], context: str = "") -> str:
     lines = ["Ratio = baseline time / our time (> 1: ours is faster); min ratio = min(baseline) / min(ours), "
              "median ratio = median(baseline) / median(ours), over interleaved rounds (the order reversed every "
              "other round), OpenBLAS pinned to the stated thread count. Regenerate with "
-             "`python benchmarks/run_all.py --readme README.md`."]
+             "`python benchmarks/run_all.py`."]
     if context:
         lines += ["", context]
     lines += ["", "| script | what is compared (ours vs baseline) | min ratio | median ratio | ours min / median | "
@@ -137,7 +138,7 @@ def main(argv=None):
     ap.add_argument("--only", nargs="+", choices=SCRIPTS, default=None)
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per script")
     ap.add_argument("--out", type=Path, default=HERE / "results.md")
-    ap.add_argument("--readme", type=Path, default=None, help="also replace the table in this README")
+    ap.add_argument("--readme", type=Path, default=None, help="also replace the table between the markers of this page")
     ap.add_argument("--context", default="", help="a sentence on the conditions (e.g. other load on the machine)")
     a = ap.parse_args(argv)
     if a.rounds < MIN_TABLE_ROUNDS:
