@@ -28,6 +28,7 @@ from .pipeline.folders import locked
 from .pipeline.report import write_report
 from .pipeline.reproduce import STUDIES, STUDIES_000, STUDIES_TRAJOPT, reproduce, run_trajopt
 from .pipeline.settings import ConfigError, load_config
+from .pipeline import summaries
 from .pipeline.stages import (PostureStageConfig, run_export_stage, run_posture_stages, run_seed000_stages,
                               run_shift_stages, stage_dir)
 from .posture.grid import load_grid
@@ -151,7 +152,7 @@ def _stage_command(upto):
     def run(args):
         cfg = _config(args)
         res = run_posture_stages(_stage_cfg(args, cfg), cfg["study"]["results"], upto=upto, **_run_kwargs(args, cfg))
-        print(json.dumps(res, indent=1))
+        print(summaries.posture_stages(res))
     return run
 
 
@@ -203,7 +204,8 @@ def cmd_simulate(args, only_gains=False):
                 progress=progress, **kw)
         print(json.dumps({"gains": out["final_gains"], "converged": out.get("converged")}, indent=1))
         return
-    print(json.dumps(run_shift_stages(cfg, Path(res["out"]), progress=progress, **kw), indent=1))
+    run_shift_stages(cfg, Path(res["out"]), progress=progress, **kw)
+    print(summaries.shift_stages(Path(res["out"])))
 
 
 def cmd_seed000(args, upto=None):
@@ -231,7 +233,7 @@ def cmd_export(args):
     scfg = _stage_cfg(args, cfg)
     out = stage_dir(cfg["study"]["results"], scfg.spec)
     written = run_export_stage(out, cfg["study"]["subject"])
-    print(json.dumps({"written": [str(p) for p in written]}, indent=1))
+    print(summaries.written(written))
 
 
 def cmd_report(args):
@@ -241,7 +243,7 @@ def cmd_report(args):
     manifest = results / "manifest.json"
     md = write_report(results, manifest if manifest.exists() else None, order=STUDIES + STUDIES_000 + STUDIES_TRAJOPT,
                       folders={"002": stage_dir(results, scfg.spec).name, "000": Path(cfg["seed000"]["subject"]).stem})
-    print(json.dumps({"written": [str(md), str(md.with_name("REPORT.html"))]}, indent=1))
+    print(summaries.written([md, md.with_name("REPORT.html")]))
 
 
 def version() -> str:

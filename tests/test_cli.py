@@ -87,11 +87,14 @@ def test_bad_input_exits_with_a_clear_error(tmp_path, capsys, args, words):
 def test_grid_method_options(tmp_path, capsys):
     args = ["-q", "grid", "--results", str(tmp_path), "--workers", "1", "--ap", "0", "0.02", "--ml", "0", "0",
             "--starts", "2"]
+    grid = tmp_path / "audu2014" / "postures.json"
     assert main(args + ["--method", "multistart"]) == 0
-    assert json.loads(capsys.readouterr().out)["grid_summary"]["method"] == "multistart"
+    assert json.loads(grid.read_text())["summary"]["method"] == "multistart"
+    assert "every target from random starts" in capsys.readouterr().out      # the printed summary says so
     assert main(args + ["--check-every", "1"]) == 0
-    summary = json.loads(capsys.readouterr().out)["grid_summary"]
+    summary = json.loads(grid.read_text())["summary"]
     assert summary["method"] == "continuation" and summary["n_checked"] == 2 and summary["n_beaten"] == 0
+    assert "grid: 2 of 2 CoM targets feasible (continuation sweep" in capsys.readouterr().out
 
 
 def test_replay_subcommand_reads_a_log(tmp_path, capsys):

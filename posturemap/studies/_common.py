@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from posturemap.infra.artifacts import atomic_write_json, read_json  # noqa: E402
+from posturemap.pipeline import summaries  # noqa: E402
 
 PRETTY = {
     "hip_flexion": "Hip flex", "hip_adduction": "Hip add", "hip_rotation": "Hip rot (int)",
@@ -101,4 +102,4 @@ def run_as_script(main, doc: str, subject: str):
     ap.add_argument("--results", type=Path, default=Path("results"))
     ap.add_argument("--subject", default=subject)
     a = ap.parse_args()
-    print(main(a.results, a.results / a.subject))
+    print(summaries.written(main(a.results, a.results / a.subject)))
