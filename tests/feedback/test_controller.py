@@ -6,13 +6,9 @@ import pytest
 from posturemap.control.base import constant_stimulation
 from posturemap.feedback.controller import (SEED_EXTERNAL_GAINS, SEED_INTERNAL_GAINS, AccelerationFeedback,
                                             DirectionalGains, channel_contributions)
-from posturemap.feedback.accel_map import (AccelMapProblem, directional_maximum, map_maxima_from_polygon, solve_grid,
-                                           zonotope_polygon)
-from posturemap.feedback.ann import TrainSettings, train_ann
+from posturemap.feedback.accel_map import directional_maximum, map_maxima_from_polygon
 from posturemap.stimulation.channels import channel_table
 from posturemap.control.base import Controller, Observation
-from posturemap.feedback.induced import SEED_RETAINED, induced_accelerations
-from posturemap.feedback.setup import standing_setup
 from posturemap.stimulation import Stimulator
 
 

@@ -1,7 +1,6 @@
 """posturemap.infra.artifacts: verified (checksummed) artifacts, errors that name the file, shipped names."""
 
 import io
-import json
 
 import numpy as np
 import pytest

@@ -7,7 +7,6 @@ REPORT.html shows every figure and raises no console error.
 import re
 import shutil
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -1,6 +1,5 @@
 """posturemap.trajopt.solution: the solution's file round trip."""
 
-import json
 
 import numpy as np
 import pytest
