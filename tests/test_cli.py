@@ -10,6 +10,7 @@ import pytest
 from posturemap.cli import main
 
 
+@pytest.mark.slow      # every stage and study: 10-20 min on 2 cores
 def test_reproduce_quick_writes_figures_and_maps(tmp_path, capsys):
     assert main(["-q", "reproduce", "--quick", "--results", str(tmp_path), "--workers", "2"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -113,11 +114,14 @@ def test_replay_subcommand_reads_a_log(tmp_path, capsys):
 @pytest.mark.parametrize("command", ["model", "grid", "fit", "statics", "simulate", "tune", "accel-map", "train",
                                      "seed000", "trajopt", "export", "view", "reproduce", "replay",
                                      "report"])
-def test_every_subcommand_says_what_it_reads_and_writes(command):
-    res = subprocess.run([sys.executable, "-m", "posturemap.cli", command, "--help"], capture_output=True, text=True)
-    assert res.returncode == 0 and "usage: posturemap" in res.stdout
+def test_every_subcommand_says_what_it_reads_and_writes(command, capsys):
+    # in this process (the console entry point itself: test_console_script_help)
+    with pytest.raises(SystemExit) as exc:
+        main([command, "--help"])
+    out = capsys.readouterr().out
+    assert exc.value.code == 0 and "usage: posturemap" in out
     if command != "replay":
-        assert "writes" in res.stdout or "writes" in res.stdout.replace("\n", " ")
+        assert "writes" in out.replace("\n", " ")
 
 
 def test_version_from_the_package_metadata(capsys):

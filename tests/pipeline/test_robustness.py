@@ -14,6 +14,7 @@ from posturemap.control.base import BaselineStimulation, Observation
 from posturemap.model.standing import ModelError, load_robot
 
 
+@pytest.mark.slow      # a killed 2-process grid: 25-50 s
 @pytest.mark.parametrize("workers", ["2", "1"])
 def test_killed_grid_run_resumes_and_leaves_no_truncated_file(tmp_path, workers):
     # with one worker too, each point is cached the moment it is solved (not when the grid is done)

@@ -34,6 +34,7 @@ def stage(tmp_path_factory):
     return results, out, spec, gains, protocol, summary
 
 
+@pytest.mark.slow      # the sensitivity stage fixture: about 2 min
 def test_every_variant_changes_one_element_and_is_measured(stage):
     _, out, _, _, _, s = stage
     rows = {r["id"]: r for r in s["variants"]}
@@ -93,6 +94,7 @@ def test_every_variant_changes_one_element_and_is_measured(stage):
     assert stiff > rows["walker_hand_stiffness=250"]["stability"]["baseline"]["min_eigenvalue"]
 
 
+@pytest.mark.slow      # the sensitivity stage fixture: about 2 min
 def test_stronger_muscles_hold_no_fewer_postures(stage):
     rows = {r["id"]: r for r in stage[-1]["variants"]}
     # at the muscle-driven (lower-limb) joints; the strict count may drop: the trunk has no stimulated flexor and
@@ -102,6 +104,7 @@ def test_stronger_muscles_hold_no_fewer_postures(stage):
     assert n == sorted(n), n
 
 
+@pytest.mark.slow      # the sensitivity stage fixture: about 2 min
 def test_the_default_body_reuses_the_current_protocol_stage(stage):
     _, _, _, _, protocol, s = stage
     default = next(r for r in s["variants"] if r["id"] == "default")
@@ -114,6 +117,7 @@ def test_the_default_body_reuses_the_current_protocol_stage(stage):
     assert s["n_runs"] == 13 * 3 + 12 * (2 * 3 + 1) + 3 * failed
 
 
+@pytest.mark.slow      # the sensitivity stage fixture: about 2 min
 def test_right_side_shifts_are_the_checked_mirror_images(stage):
     s = stage[-1]
     for r in s["variants"]:
@@ -150,6 +154,7 @@ def test_a_check_that_disagrees_runs_the_right_side():
     assert len(sensitivity.shift_runs(None)) == 10
 
 
+@pytest.mark.slow      # the sensitivity stage fixture: about 2 min
 def test_a_rerun_reuses_the_artifact_and_the_study_writes_its_table(stage, monkeypatch):
     results, out, spec, gains, _, s = stage
     before = (out / "sensitivity.json").read_bytes()

@@ -39,6 +39,7 @@ def _same(rc, rp, atol=1e-8):
     assert rc.metrics["failed"] == rp.metrics["failed"] and rc.metrics["failure"] == rp.metrics["failure"]
 
 
+@pytest.mark.slow      # two engines, two runs: about 30 s
 def test_engines_agree_on_a_pushed_shoulder_run_with_the_walker(sim, human, human_neutral, baseline, muscles):
     c, p = _pair(sim, duration=1.0, record_period=0.01)
     ctrl = BaselineStimulation(muscles.names, baseline)
