@@ -179,7 +179,7 @@ def _markdown(rep, rows, endpoints) -> str:
                              f"{last['solve_time_s'][1]:.0f} s |")
         lines += ["", "A ramp alone is mesh-sensitive: its optimum uses almost no UL force until the last intervals, "
                   "then moves quickly into the target posture while the shoulder force rises to the hold's; the finer "
-                  "the mesh, the shorter this final transient and the smaller its cost (README: the refinement "
+                  "the mesh, the shorter this final transient and the smaller its cost (docs/methods/trajectory-optimisation.md: the refinement "
                   "experiment).  The protocol's optimum, "
                   "dominated by the holds, is what the table reports."]
     rp = rep.get("replay_forward_up")
