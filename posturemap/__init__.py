@@ -15,8 +15,9 @@ Model and postures
     :func:`solve_grid` over a :class:`GridSpec` of CoM targets (solved as :class:`GridSettings` say),
     :func:`fit_joint_angle_map` (Eq. 3).
 Muscles and statics
-    :func:`stimulated_muscles` (the muscles the subject's channels drive), :class:`StaticProblem` (force
-    sharing at one posture, Eq. 4-5), :func:`run_statics` over a grid, :func:`fit_activation_map` (Eq. 6).
+    :func:`stimulated_muscles` (the muscles the subject's channels drive) and :func:`channel_coupling`
+    (each channel's muscle shares), :class:`StaticProblem` (force sharing at one posture, Eq. 4-5),
+    :func:`run_statics` over a grid, :func:`fit_activation_map` (Eq. 6).
 Controllers
     :class:`NoStimulation` (upper limbs alone), :func:`baseline_stimulation` (the neutral statics, held),
     :class:`PostureFollower` (the activation map at the measured CoM), :class:`AccelerationFeedback`
