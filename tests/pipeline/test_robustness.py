@@ -36,7 +36,7 @@ def test_killed_grid_run_resumes_and_leaves_no_truncated_file(tmp_path, workers)
         json.loads(f.read_text())
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
-    summary = json.loads(res.stdout)["grid_summary"]
+    summary = json.loads((tmp_path / "audu2014" / "postures.json").read_text())["summary"]
     assert summary["points_solved_this_run"] <= 132 - len(done) and summary["n_points"] == 132
     leftovers = [p for p in tmp_path.rglob("*.tmp")]
     assert not leftovers
@@ -62,7 +62,7 @@ def test_killed_continuation_sweep_resumes_after_its_last_finished_point(tmp_pat
     assert not (tmp_path / "audu2014" / "postures.json").exists()
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
-    summary = json.loads(res.stdout)["grid_summary"]
+    summary = json.loads((tmp_path / "audu2014" / "postures.json").read_text())["summary"]
     assert summary["points_swept_this_run"] == 45 * 41 - lines and summary["n_points"] == 45 * 41
     assert logs[0].read_bytes().count(b"\n") == 45 * 41
 
