@@ -175,7 +175,8 @@ def test_a_folder_named_like_a_shipped_subject_does_not_shadow_it(tmp_path, caps
     monkeypatch.chdir(tmp_path)
     (tmp_path / "audu2014").mkdir()
     assert main(["-q", "model", "--subject", "audu2014", "--results", str(tmp_path / "res")]) == 0
-    assert json.loads(capsys.readouterr().out)["out"] == str(tmp_path / "res" / "audu2014")
+    assert f"-> {tmp_path / 'res' / 'audu2014' / 'model' / 'audu2014.urdf'}," in capsys.readouterr().out
+    assert (tmp_path / "res" / "audu2014" / "model" / "model.json").exists()
 
 
 def test_a_busy_results_folder_is_refused_after_the_timeout(tmp_path, capsys):
