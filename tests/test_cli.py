@@ -10,6 +10,7 @@ import pytest
 from posturemap.cli import main
 
 
+@pytest.mark.slow      # every stage and study: 10-20 min on 2 cores
 def test_reproduce_quick_writes_figures_and_maps(tmp_path, capsys):
     assert main(["-q", "reproduce", "--quick", "--json", "--results", str(tmp_path), "--workers", "2"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -87,11 +88,14 @@ def test_bad_input_exits_with_a_clear_error(tmp_path, capsys, args, words):
 def test_grid_method_options(tmp_path, capsys):
     args = ["-q", "grid", "--results", str(tmp_path), "--workers", "1", "--ap", "0", "0.02", "--ml", "0", "0",
             "--starts", "2"]
+    grid = tmp_path / "audu2014" / "postures.json"
     assert main(args + ["--method", "multistart"]) == 0
-    assert json.loads(capsys.readouterr().out)["grid_summary"]["method"] == "multistart"
+    assert json.loads(grid.read_text())["summary"]["method"] == "multistart"
+    assert "every target from random starts" in capsys.readouterr().out      # the printed summary says so
     assert main(args + ["--check-every", "1"]) == 0
-    summary = json.loads(capsys.readouterr().out)["grid_summary"]
+    summary = json.loads(grid.read_text())["summary"]
     assert summary["method"] == "continuation" and summary["n_checked"] == 2 and summary["n_beaten"] == 0
+    assert "grid: 2 of 2 CoM targets feasible (continuation sweep" in capsys.readouterr().out
 
 
 def test_replay_subcommand_reads_a_log(tmp_path, capsys):
@@ -110,11 +114,14 @@ def test_replay_subcommand_reads_a_log(tmp_path, capsys):
 @pytest.mark.parametrize("command", ["model", "grid", "fit", "statics", "simulate", "tune", "accel-map", "train",
                                      "seed000", "trajopt", "export", "view", "reproduce", "replay", "live",
                                      "report"])
-def test_every_subcommand_says_what_it_reads_and_writes(command):
-    res = subprocess.run([sys.executable, "-m", "posturemap.cli", command, "--help"], capture_output=True, text=True)
-    assert res.returncode == 0 and "usage: posturemap" in res.stdout
+def test_every_subcommand_says_what_it_reads_and_writes(command, capsys):
+    # in this process (the console entry point itself: test_console_script_help)
+    with pytest.raises(SystemExit) as exc:
+        main([command, "--help"])
+    out = capsys.readouterr().out
+    assert exc.value.code == 0 and "usage: posturemap" in out
     if command != "replay":
-        assert "writes" in res.stdout or "writes" in res.stdout.replace("\n", " ")
+        assert "writes" in out.replace("\n", " ")
 
 
 def test_version_from_the_package_metadata(capsys):
@@ -168,7 +175,8 @@ def test_a_folder_named_like_a_shipped_subject_does_not_shadow_it(tmp_path, caps
     monkeypatch.chdir(tmp_path)
     (tmp_path / "audu2014").mkdir()
     assert main(["-q", "model", "--subject", "audu2014", "--results", str(tmp_path / "res")]) == 0
-    assert json.loads(capsys.readouterr().out)["out"] == str(tmp_path / "res" / "audu2014")
+    assert f"-> {tmp_path / 'res' / 'audu2014' / 'model' / 'audu2014.urdf'}," in capsys.readouterr().out
+    assert (tmp_path / "res" / "audu2014" / "model" / "model.json").exists()
 
 
 def test_a_busy_results_folder_is_refused_after_the_timeout(tmp_path, capsys):
