@@ -14,7 +14,7 @@ from ..infra.artifacts import atomic_write_csv, input_hash
 from ..infra.executors import make_executor
 from ..infra.stage_cache import reusable, write_summary
 from ..simulation.gain_search import SCHEMA as GAIN_SCHEMA
-from ..simulation.gain_search import GainSearchSettings, run_gain_search
+from ..simulation.gain_search import BOUND_TOLERANCE, GainSearchSettings, run_gain_search
 from ..simulation.protocol import (CONDITIONS, SUMMARY_SCHEMA, TARGETS, VARIANT_CONDITIONS, ProtocolSpec, run_protocol, spec_from_artifacts,
                                    summarise, target_offset)
 from ..simulation.upper_limb import UpperLimbGains
@@ -24,7 +24,7 @@ from .folders import subject_source
 def protocol_key(spec: ProtocolSpec, gains: UpperLimbGains) -> str:
     """The protocol stage's cache key: the spec (map files by content) and the gains."""
     files = [Path(p) for p in (spec.joint_map_path, spec.activation_map_path) if p]
-    return input_hash(SUMMARY_SCHEMA, 3, spec.identity(), [f.read_text() for f in files], gains.to_dict())
+    return input_hash(SUMMARY_SCHEMA, 4, spec.identity(), [f.read_text() for f in files], gains.to_dict())
 
 
 def protocol_companions(subject_dir: Path) -> list[Path]:
@@ -69,20 +69,19 @@ def run_gain_search_stage(subject_dir: Path, settings: GainSearchSettings = Gain
     subject_dir = Path(subject_dir)
     spec = spec or spec_from_artifacts(subject_dir, subject_source(subject_dir))
     files = [Path(p) for p in (spec.joint_map_path, spec.activation_map_path) if p]
-    key = input_hash(GAIN_SCHEMA, 3, spec.identity(), [f.read_text() for f in files], dataclasses.asdict(settings))
+    key = input_hash(GAIN_SCHEMA, 4, spec.identity(), [f.read_text() for f in files], dataclasses.asdict(settings))
     path = subject_dir / "gains.json"
     old = reusable(path, key)
     if old is not None:
         return old
     with make_executor(scheduler, workers, label="gain search") as ex:
         out = run_gain_search(spec, settings, ex, progress)
-    searches = [*out["per_condition"].values(), out["joint"]]
-    out["converged"] = all(r["converged"] for r in searches)
-    out["n_evaluations"] = int(sum(r["n_evaluations"] for r in searches))
     out["convergence_criterion"] = (
         f"compass search (Kolda, Lewis & Torczon 2003) in log-gains: converged when the poll step falls below "
         f"log({np.exp(settings.min_step):.3g}), i.e. no change of any gain by that factor lowers Eq. 14 by the "
-        f"sufficient decrease; budgets {settings.max_evaluations_per_condition} evaluations per condition and "
+        f"sufficient decrease, and no gain lies within {100 * BOUND_TOLERANCE:g} % of a search bound "
+        f"(1/{settings.bound_factor:g} to {settings.bound_factor:g} x the Table; such a gain is at_bound and the "
+        f"search not converged); budgets {settings.max_evaluations_per_condition} evaluations per condition and "
         f"{settings.max_evaluations_joint} for the joint search")
     out.update({"schema": GAIN_SCHEMA, "schema_version": 1, "key": key})
     write_summary(path, out)

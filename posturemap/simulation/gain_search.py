@@ -21,7 +21,12 @@ default the poll is opportunistic, one point at a time (its five shifts run in
 parallel), last successful direction first -- what APPSPACK's asynchrony
 buys, in a synchronous loop.
 Runs that fall (or go non-finite) get a penalty instead of a value.  Gains are
-searched as log(K / K_paper), bounded to [1/10, 10] x the seed's Table.
+searched as log(K / K_paper), bounded to [1/1000, 1000] x the seed's Table (:data:`BOUND_NOTE`: a
+numerical domain; the 5-ms loop's stability, through Eq. 14, keeps the optimum inside).  A search
+whose result has a gain within :data:`BOUND_TOLERANCE` (1 %) of a bound is
+:attr:`SearchStatus.AT_BOUND`, never converged (with bounds at 10 x the Table, K_P x, K_P y and K_D z
+all ended on them).  A poll point counts when it lowers J by more than 1e-3 step^2 J(start)
+(``GainSearchSettings.sufficient_decrease``, relative so it does not depend on J's units).
 
 Procedure (seed 002): optimise per condition (upper limbs alone, baseline,
 posture follower) from the seed's Table; average the three gain sets; then
@@ -49,21 +54,78 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import enum
 import time
 
 import numpy as np
 
 from ..infra.executors import runs_tasks_here
 from .protocol import CONDITIONS, MIRROR_IMAGES, ProtocolContext, ProtocolSpec, TARGETS
-from .upper_limb import UpperLimbGains
+from .upper_limb import AXES, SIDES, UpperLimbGains
 
 
 PENALTY = 1e6
 MIRROR_TOLERANCE = 1e-3     # largest relative difference of a mirror pair's Eq. 14 terms for the mirror to be used
+# A gain within this fraction of a search bound is at that bound: the search could not look beyond it, so the
+# optimum there is the bound's, not the objective's (the compass search clips its polls to the bounds)
+BOUND_TOLERANCE = 0.01
 SCHEMA = "posturemap.gain_search"
+# Where the search bounds come from (GainSearchSettings.bound_factor, 1000 by default)
+BOUND_NOTE = ("a numerical domain, not a physical limit: the 5-ms PD loop bounds the gains well inside it -- "
+              "measured at the seed-002 subject's committed gains (K_D x 245 N s/m), the forward shift's Eq. 14 effort "
+              "term grows 2.5-fold from K_P x = 28 to 32 x the Table and 300,000-fold at 40 x (the loop oscillates), so "
+              "Eq. 14 itself has its optimum inside; a gain that still reached the domain's edge would be at_bound")
 
 
 # --- a small generating-set search ------------------------------------------------------------------
+
+class SearchStatus(enum.StrEnum):
+    """How a search ended."""
+    CONVERGED = "converged"          # step < min_step after a complete poll without decrease; no coordinate at a bound
+    AT_BOUND = "at_bound"            # as converged, but a coordinate sits on a bound: the bound, not f, decided it
+    BUDGET_SPENT = "budget_spent"    # the evaluation or iteration budget ran out before the step fell below min_step
+    NOT_POLLED = "not_polled"        # started below min_step (or nothing to poll): nothing is known about f near x
+
+
+class BoundSide(enum.StrEnum):
+    """Which search bound a coordinate of the result sits on."""
+    NONE = "none"
+    LOWER = "lower"
+    UPPER = "upper"
+
+
+@dataclasses.dataclass(frozen=True)
+class CoordinateBound:
+    """One coordinate of a search result against its bounds (the search's own units, e.g. log(K / K_paper))."""
+    name: str
+    value: float
+    lower: float
+    upper: float
+    at_bound: BoundSide
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "value": self.value, "lower": self.lower, "upper": self.upper,
+                "at_bound": str(self.at_bound)}
+
+
+def bound_sides(x, lower, upper, tolerance: float, names=None) -> tuple[CoordinateBound, ...]:
+    """Each coordinate of ``x`` against ``[lower, upper]``: on a bound when within ``tolerance`` of it
+    (absolute, in x's units; an infinite bound is never reached)."""
+    x = np.asarray(x, dtype=float).ravel()
+    lo = np.broadcast_to(np.asarray(lower, dtype=float), x.shape)
+    hi = np.broadcast_to(np.asarray(upper, dtype=float), x.shape)
+    if not (np.isfinite(tolerance) and tolerance >= 0):
+        raise ValueError(f"bound tolerance must be >= 0, got {tolerance}")
+    names = list(names) if names is not None else [f"x{i}" for i in range(x.size)]
+    if len(names) != x.size:
+        raise ValueError(f"{len(names)} names for {x.size} coordinates")
+    out = []
+    for n, xi, l, h in zip(names, x, lo, hi):
+        side = (BoundSide.LOWER if xi - l <= tolerance else BoundSide.UPPER if h - xi <= tolerance
+                else BoundSide.NONE)
+        out.append(CoordinateBound(str(n), float(xi), float(l), float(h), side))
+    return tuple(out)
+
 
 @dataclasses.dataclass
 class SearchResult:
@@ -72,18 +134,42 @@ class SearchResult:
     n_evaluations: int
     n_iterations: int
     step: float
-    converged: bool
+    status: SearchStatus
     history: list          # one row per iteration: (iteration, evaluations so far, f, step)
+    bounds: tuple = ()     # a CoordinateBound per coordinate
+
+    @property
+    def converged(self) -> bool:
+        """The step fell below min_step after a complete poll, and no coordinate is at a bound."""
+        return self.status is SearchStatus.CONVERGED
+
+    @property
+    def at_bound(self) -> tuple:
+        """The coordinates on a bound."""
+        return tuple(b for b in self.bounds if b.at_bound is not BoundSide.NONE)
+
+    def to_dict(self) -> dict:
+        return {"x": np.asarray(self.x, dtype=float).tolist(), "f": float(self.f), "n_evaluations": self.n_evaluations,
+                "n_iterations": self.n_iterations, "step": float(self.step), "status": str(self.status),
+                "converged": self.converged, "history": [list(r) for r in self.history],
+                "bounds": [b.to_dict() for b in self.bounds], "at_bound": [b.name for b in self.at_bound]}
 
 
 def pattern_search(f_batch, x0, *, step: float = np.log(2.0), min_step: float = np.log(1.05),
                    lower=None, upper=None, max_evaluations: int = 200, max_iterations: int | None = None,
-                   sufficient_decrease: float = 1e-4, f0: float | None = None, batch: int | None = None) -> SearchResult:
+                   sufficient_decrease: float = 1e-4, f0: float | None = None, batch: int | None = None,
+                   bound_tolerance: float = float(np.log1p(BOUND_TOLERANCE)), names=None,
+                   relative_decrease: bool = False) -> SearchResult:
     """Minimise with a compass search; ``f_batch(list of points) -> list of values`` (evaluated in parallel).
 
     ``batch`` = None polls all 2n points at once (complete poll); an integer polls them in chunks of
     that size and moves as soon as a chunk gives a sufficient decrease (opportunistic poll), trying
-    the last successful direction first.
+    the last successful direction first.  A coordinate of the result within ``bound_tolerance`` of a bound
+    (x's units; the default is 1 % of a gain searched as its log) is reported at that bound (``names`` label
+    the coordinates), and the search is then :attr:`SearchStatus.AT_BOUND`, never converged: its polls were
+    clipped there, so f beyond the bound was never seen.  A poll point is accepted when it lowers f by more
+    than ``sufficient_decrease * step^2`` (Kolda, Lewis & Torczon 2003's forcing function), times |f(x0)|
+    when ``relative_decrease`` (so the criterion does not depend on f's units).
     """
     x = np.asarray(x0, dtype=float).copy()
     n = x.size
@@ -104,8 +190,9 @@ def pattern_search(f_batch, x0, *, step: float = np.log(2.0), min_step: float = 
     else:
         fx = float(f0)
     history = [(0, evals, fx, step)]
+    rho = sufficient_decrease * (abs(fx) if relative_decrease else 1.0)
     directions = [(i, s) for i in range(n) for s in (1.0, -1.0)]
-    it = 0
+    it, stalled = 0, False
     while step >= min_step and evals < max_evaluations and (max_iterations is None or it < max_iterations):
         polls, dirs = [], []
         for i, s in directions:
@@ -115,6 +202,7 @@ def pattern_search(f_batch, x0, *, step: float = np.log(2.0), min_step: float = 
                 polls.append(p)
                 dirs.append((i, s))
         if not polls:
+            stalled = True               # every poll clipped away: x sits on bounds in every direction
             break
         size = len(polls) if batch is None else batch
         moved = False
@@ -125,7 +213,7 @@ def pattern_search(f_batch, x0, *, step: float = np.log(2.0), min_step: float = 
             values = [float(v) for v in f_batch(chunk)]
             evals += len(chunk)
             best = int(np.argmin(values))
-            if values[best] < fx - sufficient_decrease * step ** 2:
+            if values[best] < fx - rho * step ** 2:
                 x, fx = chunk[best], values[best]
                 d = dirs[start + best]
                 directions.remove(d)
@@ -139,9 +227,21 @@ def pattern_search(f_batch, x0, *, step: float = np.log(2.0), min_step: float = 
                 break                    # budget spent before the poll was complete: no contraction
             step *= 0.5
         history.append((it, evals, fx, step))
-    # converged: the step fell below min_step after at least one complete poll found no decrease
-    return SearchResult(x=x, f=fx, n_evaluations=evals, n_iterations=it, step=step,
-                        converged=step < min_step and it > 0, history=history)
+    # converged: the step fell below min_step after at least one complete poll found no decrease -- unless a
+    # coordinate is on a bound, beyond which the poll was never made
+    bounds = bound_sides(x, lo, hi, bound_tolerance, names)
+    if stalled and any(b.at_bound is not BoundSide.NONE for b in bounds):
+        status = SearchStatus.AT_BOUND
+    elif it == 0:
+        status = SearchStatus.NOT_POLLED
+    elif step >= min_step:
+        status = SearchStatus.BUDGET_SPENT
+    elif any(b.at_bound is not BoundSide.NONE for b in bounds):
+        status = SearchStatus.AT_BOUND
+    else:
+        status = SearchStatus.CONVERGED
+    return SearchResult(x=x, f=fx, n_evaluations=evals, n_iterations=it, step=step, status=status, history=history,
+                        bounds=bounds)
 
 
 # --- Eq. 14 -------------------------------------------------------------------------------------------
@@ -196,6 +296,18 @@ class Objective:
     @property
     def n(self) -> int:
         return 6 if self.symmetric else 12
+
+    @property
+    def x_reference(self) -> np.ndarray:
+        """The gain each coordinate of x is the log of a factor of (N/m or N s/m), in x's order."""
+        return self.reference[[0, 1, 2, 6, 7, 8]] if self.symmetric else self.reference.copy()
+
+    @property
+    def names(self) -> list[str]:
+        """The searched gains' names, in x's order (our axes: x anterior, y left, z up)."""
+        if self.symmetric:
+            return [f"K_{t} {a}" for t in "PD" for a in AXES]
+        return [f"K_{t} {side} {a}" for t in "PD" for side in SIDES for a in AXES]
 
     def gains(self, x) -> UpperLimbGains:
         x = np.asarray(x, dtype=float)
@@ -276,6 +388,32 @@ def mirror_check(spec: ProtocolSpec, gains: UpperLimbGains, W: float, executor=N
             "passed": bool(pairs) and not fell and worst <= MIRROR_TOLERANCE}
 
 
+def search_record(obj: Objective, res: SearchResult) -> dict:
+    """A search's outcome for ``gains.json``: status, evaluations, history, and each searched gain against its
+    bounds (N/m or N s/m, and as a factor of the seed's Table)."""
+    rec = res.to_dict()
+    gains = []
+    for b, ref in zip(res.bounds, obj.x_reference):
+        gains.append({"name": b.name, "value": float(ref * np.exp(b.value)), "factor_of_paper": float(np.exp(b.value)),
+                      "lower": float(ref * np.exp(b.lower)), "upper": float(ref * np.exp(b.upper)),
+                      "at_bound": str(b.at_bound)})
+    return {"status": rec["status"], "converged": rec["converged"], "at_bound": rec["at_bound"], "gain_bounds": gains,
+            "n_evaluations": res.n_evaluations, "n_iterations": res.n_iterations, "history": rec["history"]}
+
+
+def overall_status(statuses) -> SearchStatus:
+    """One status for several searches: converged only when every one converged; else at a bound if any is,
+    else the first other reason."""
+    statuses = [SearchStatus(s) for s in statuses]
+    if not statuses:
+        raise ValueError("no searches")
+    if all(s is SearchStatus.CONVERGED for s in statuses):
+        return SearchStatus.CONVERGED
+    if SearchStatus.AT_BOUND in statuses:
+        return SearchStatus.AT_BOUND
+    return next(s for s in statuses if s is not SearchStatus.CONVERGED)
+
+
 @dataclasses.dataclass(frozen=True)
 class GainSearchSettings:
     symmetric: bool = True
@@ -284,12 +422,18 @@ class GainSearchSettings:
     min_step: float = float(np.log(1.1))
     max_evaluations_per_condition: int = 10
     max_evaluations_joint: int = 5
-    bound_factor: float = 10.0
+    # the gains' search domain, 1/bound_factor to bound_factor x the seed's Table (see BOUND_NOTE)
+    bound_factor: float = 1000.0
     batch: int | None = 1          # points per poll chunk (opportunistic); None = complete polls
+    # a poll point is a success when it lowers Eq. 14 by more than this x step^2 x the search's start value:
+    # moves that gain less than ~0.02 % of J per factor-1.5 step are not worth their 9-run evaluations
+    sufficient_decrease: float = 1e-3
 
     def __post_init__(self):
         if self.bound_factor <= 1:
             raise ValueError("bound_factor must be > 1")
+        if not (np.isfinite(self.sufficient_decrease) and self.sufficient_decrease > 0):
+            raise ValueError("sufficient_decrease must be > 0")
         if self.max_evaluations_per_condition < 1 or self.max_evaluations_joint < 1:
             raise ValueError("evaluation budgets must be >= 1")
         if self.mirror and not self.symmetric:
@@ -329,7 +473,8 @@ def run_gain_search(spec: ProtocolSpec, settings: GainSearchSettings = GainSearc
         x0 = obj.x_of(paper)
         return obj, pattern_search(obj, x0, step=settings.step, min_step=settings.min_step, lower=x0 * 0 - bounds,
                                    upper=x0 * 0 + bounds, max_evaluations=settings.max_evaluations_per_condition,
-                                   batch=settings.batch)
+                                   batch=settings.batch, names=obj.names,
+                                   sufficient_decrease=settings.sufficient_decrease, relative_decrease=True)
 
     if runs_tasks_here(executor):
         searches = {c: search(c) for c in CONDITIONS}
@@ -344,11 +489,10 @@ def run_gain_search(spec: ProtocolSpec, settings: GainSearchSettings = GainSearc
         obj, res = searches[c]
         gains_c[c] = obj.gains(res.x)
         out["per_condition"][c] = {"gains": gains_c[c].to_dict(), "objective": res.f,
-                                   "objective_at_paper_gains": res.history[0][2], "n_evaluations": res.n_evaluations,
-                                   "n_iterations": res.n_iterations, "converged": res.converged,
-                                   "history": res.history}
+                                   "objective_at_paper_gains": res.history[0][2], **search_record(obj, res)}
         if progress:
-            progress(f"gain search {c}: J {res.history[0][2]:.4g} -> {res.f:.4g} in {res.n_evaluations} evaluations")
+            progress(f"gain search {c}: J {res.history[0][2]:.4g} -> {res.f:.4g} in {res.n_evaluations} evaluations, "
+                     f"{res.status}" + (f" ({', '.join(b.name for b in res.at_bound)})" if res.at_bound else ""))
     mean = UpperLimbGains.from_vector(np.mean([g.as_vector() for g in gains_c.values()], axis=0))
     obj = Objective(spec, w["W"], CONDITIONS, targets, executor=executor, symmetric=settings.symmetric,
                     mirror=mirror)
@@ -358,12 +502,18 @@ def run_gain_search(spec: ProtocolSpec, settings: GainSearchSettings = GainSearc
     res = pattern_search(obj, x0, step=max(settings.step / 2, settings.min_step), min_step=settings.min_step,
                          lower=np.full(obj.n, -bounds),
                          upper=np.full(obj.n, bounds), max_evaluations=settings.max_evaluations_joint,
-                         batch=settings.batch)
+                         batch=settings.batch, names=obj.names, sufficient_decrease=settings.sufficient_decrease,
+                         relative_decrease=True)
     final = obj.gains(res.x)
     out["mean_of_conditions"] = mean.to_dict()
     out["joint"] = {"gains": final.to_dict(), "objective": res.f, "objective_at_mean": res.history[0][2],
-                    "n_evaluations": res.n_evaluations, "n_iterations": res.n_iterations,
-                    "converged": res.converged, "history": res.history}
+                    **search_record(obj, res)}
+    searches_status = [SearchStatus(d["status"]) for d in [*out["per_condition"].values(), out["joint"]]]
+    out["status"] = str(overall_status(searches_status))
+    out["converged"] = out["status"] == SearchStatus.CONVERGED
+    out["at_bound"] = {k: d["at_bound"] for k, d in [*out["per_condition"].items(), ("joint", out["joint"])]
+                       if d["at_bound"]}
+    out["n_evaluations"] = int(sum(d["n_evaluations"] for d in [*out["per_condition"].values(), out["joint"]]))
     out["final_gains"] = final.to_dict()
     out["paper_gains"] = paper.to_dict()
     if mirror:

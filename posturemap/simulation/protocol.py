@@ -32,6 +32,7 @@ from __future__ import annotations
 
 from pathlib import Path
 import dataclasses
+import enum
 
 import numpy as np
 
@@ -180,8 +181,57 @@ def percent_difference(reference_effort: float, other_effort: float) -> float:
     return (e_ref - e_co) / e_ref * 100.0
 
 
+class Eq15Mean(enum.StrEnum):
+    """The two ways to average Eq. 15 over the shifts; both are reported, each under its own name."""
+    OF_PERCENTAGES = "mean_of_shift_percentages"   # mean over the shifts of each shift's Eq. 15 (seed 002, Fig. 10)
+    OF_EFFORTS = "percent_of_mean_efforts"         # Eq. 15 of the shifts' mean efforts
+
+
+EQ15_MEAN_LABELS = {Eq15Mean.OF_PERCENTAGES: "mean of the per-shift percentages (as seed 002's Figure 10)",
+                    Eq15Mean.OF_EFFORTS: "percentage of the mean efforts (Eq. 15 of the five shifts' mean efforts)"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Eq15Means:
+    """Eq. 15 of one pair of conditions averaged over shifts, both ways (:class:`Eq15Mean`).
+
+    The mean of percentages weighs every shift alike; the percentage of the means weighs each shift by its
+    reference effort, so a shift where one controller fails (a large effort) moves the two differently."""
+    reference: str
+    other: str
+    targets: tuple
+    reference_mean_effort_N: float
+    other_mean_effort_N: float
+    mean_of_shift_percentages: float
+    percent_of_mean_efforts: float
+
+    def value(self, kind: Eq15Mean) -> float:
+        return self.mean_of_shift_percentages if Eq15Mean(kind) is Eq15Mean.OF_PERCENTAGES else self.percent_of_mean_efforts
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["targets"] = list(self.targets)
+        d["labels"] = {str(k): v for k, v in EQ15_MEAN_LABELS.items()}
+        return d
+
+
+def eq15_means(efforts: dict, reference: str, other: str, targets=TARGETS) -> Eq15Means:
+    """Both means of Eq. 15 (:class:`Eq15Means`) of ``other`` against ``reference`` over the ``targets`` both have
+    (``efforts`` {condition: {target: mean effort, N}})."""
+    common = tuple(t for t in targets if t in efforts.get(reference, {}) and t in efforts.get(other, {}))
+    if not common:
+        raise ValueError(f"no shift has efforts for both {reference!r} and {other!r}")
+    ref = np.array([efforts[reference][t] for t in common], dtype=float)
+    oth = np.array([efforts[other][t] for t in common], dtype=float)
+    per_shift = [percent_difference(a, b) for a, b in zip(ref, oth)]
+    return Eq15Means(reference, other, common, float(ref.mean()), float(oth.mean()), float(np.mean(per_shift)),
+                     percent_difference(ref.mean(), oth.mean()))
+
+
 def percent_difference_table(efforts: dict) -> list[dict]:
-    """Eq. 15 for every (reference, other) pair of conditions and every target present."""
+    """Eq. 15 for every (reference, other) pair of conditions and every target present, then the pair's two
+    means over the shifts (:func:`eq15_means`), one row each, its ``target`` naming the mean
+    (:class:`Eq15Mean`; the efforts of both rows are the shifts' mean efforts)."""
     rows = []
     for ref, other in PAIRS + VARIANT_PAIRS:
         if ref not in efforts or other not in efforts:
@@ -191,13 +241,22 @@ def percent_difference_table(efforts: dict) -> list[dict]:
                 rows.append({"reference": ref, "other": other, "target": target,
                              "reference_effort_N": efforts[ref][target], "other_effort_N": efforts[other][target],
                              "percent_difference": percent_difference(efforts[ref][target], efforts[other][target])})
-        common = [t for t in TARGETS if t in efforts[ref] and t in efforts[other]]
-        if common:
-            pds = [percent_difference(efforts[ref][t], efforts[other][t]) for t in common]
-            rows.append({"reference": ref, "other": other, "target": "mean", "reference_effort_N":
-                         float(np.mean([efforts[ref][t] for t in common])), "other_effort_N":
-                         float(np.mean([efforts[other][t] for t in common])), "percent_difference": float(np.mean(pds))})
+        if any(t in efforts[ref] and t in efforts[other] for t in TARGETS):
+            m = eq15_means(efforts, ref, other)
+            for kind in Eq15Mean:
+                rows.append({"reference": ref, "other": other, "target": str(kind),
+                             "reference_effort_N": m.reference_mean_effort_N, "other_effort_N": m.other_mean_effort_N,
+                             "percent_difference": m.value(kind), "label": EQ15_MEAN_LABELS[kind]})
     return rows
+
+
+def eq15_means_table(efforts: dict) -> dict:
+    """{"<reference>/<other>": both means of Eq. 15 (:meth:`Eq15Means.to_dict`)} for every pair with efforts."""
+    out = {}
+    for ref, other in PAIRS + VARIANT_PAIRS:
+        if any(t in efforts.get(ref, {}) and t in efforts.get(other, {}) for t in TARGETS):
+            out[f"{ref}/{other}"] = eq15_means(efforts, ref, other).to_dict()
+    return out
 
 
 def tracking_error(result: SimulationResult, window=(0.25, 30.0)) -> dict:
@@ -389,6 +448,7 @@ def summarise(metrics: dict) -> dict:
     """Efforts, percent differences (Eq. 15) and tracking per condition and target."""
     efforts = {c: {t: m["mean_effort_N"] for t, m in d.items() if not m["failed"]} for c, d in metrics.items()}
     return {"efforts_N": efforts, "percent_differences": percent_difference_table(efforts),
+            "eq15_means": eq15_means_table(efforts),
             "tracking_rms_m": {c: {t: m.get("tracking_rms_m") for t, m in d.items()} for c, d in metrics.items()},
             "steady_effort_start_N": {c: {t: m.get("steady_effort_start_N") for t, m in d.items()}
                                       for c, d in metrics.items()},
@@ -408,5 +468,5 @@ def speed_summary(runs) -> dict:
 
 
 __all__ = ["CONDITIONS", "VARIANT_CONDITIONS", "TARGETS", "MIRROR_IMAGES", "ShiftTiming", "ShiftCommand", "target_offset", "mean_effort", "percent_difference",
-           "percent_difference_table", "tracking_error", "ProtocolSpec", "ProtocolContext", "run_one", "run_protocol",
+           "Eq15Mean", "Eq15Means", "EQ15_MEAN_LABELS", "eq15_means", "eq15_means_table", "percent_difference_table", "tracking_error", "ProtocolSpec", "ProtocolContext", "run_one", "run_protocol",
            "spec_from_artifacts", "speed_summary", "summarise"]

@@ -22,8 +22,8 @@ from posturemap.model.standing import human_model
 from posturemap.model.viewer import write_static_html
 from posturemap.posture.polymap import load_map
 from posturemap.pipeline.folders import subject_source
-from posturemap.simulation.protocol import (CONDITIONS, CONDITION_LABELS, PAIRS, TARGETS, TARGET_LABELS, ShiftTiming,
-                                           steady_effort)
+from posturemap.simulation.protocol import (CONDITIONS, CONDITION_LABELS, EQ15_MEAN_LABELS, PAIRS, TARGETS,
+                                           TARGET_LABELS, Eq15Mean, ShiftTiming, steady_effort)
 from posturemap.simulation.simulator import SimulationResult
 import numpy as np
 
@@ -95,6 +95,16 @@ def _lr_note(f) -> str:
             + ", ".join(f"{p} {d[p]:+.0f} N" for p in d) + " (posture_shifts.md)")
 
 
+# the short names of the two means of Eq. 15 over the shifts, for tables
+MEAN_SHORT = {Eq15Mean.OF_PERCENTAGES: "mean of the per-shift %", Eq15Mean.OF_EFFORTS: "% of the mean efforts"}
+
+
+def _both_means(pd, ref, other) -> str:
+    """Both means of Eq. 15 over the shifts of ``other`` against ``ref``, labelled (``pd``: changes, keyed by
+    (reference, other, target))."""
+    return "; ".join(f"{pd[(ref, other, str(k))]:+.0f} % ({MEAN_SHORT[k]})" for k in Eq15Mean)
+
+
 def _comparison_rows(summary, runs) -> list[dict]:
     """Every number seed 002 publishes about Figures 6-10, beside ours (reductions as changes: -50 % = half)."""
     pd = {(r["reference"], r["other"], r["target"]): -r["percent_difference"] for r in summary["percent_differences"]}
@@ -124,15 +134,15 @@ def _comparison_rows(summary, runs) -> list[dict]:
               f"at {f['baseline']['fwd_dwell_knee_deg']:.1f} deg (posture_shifts.md)")
     return [
         {"seed": "002", "item": "change in mean UL effort, posture follower vs UL alone (mean of 5 shifts)",
-         "paper": PAPER["follower_vs_ul"], "ours": f"{pd[('ul_alone', 'posture_follower', 'mean')]:+.0f} %", "note": why_fw},
+         "paper": PAPER["follower_vs_ul"], "ours": _both_means(pd, 'ul_alone', 'posture_follower'), "note": why_fw},
         {"seed": "002", "item": "change in mean UL effort, posture follower vs baseline (mean of 5 shifts)",
-         "paper": PAPER["follower_vs_baseline"], "ours": f"{pd[('baseline', 'posture_follower', 'mean')]:+.0f} %", "note": why_fw},
+         "paper": PAPER["follower_vs_baseline"], "ours": _both_means(pd, 'baseline', 'posture_follower'), "note": why_fw},
         {"seed": "002", "item": "change in mean UL effort, baseline vs UL alone (mean of 5 shifts)",
-         "paper": PAPER["baseline_vs_ul"], "ours": f"{pd[('ul_alone', 'baseline', 'mean')]:+.0f} %", "note": why_base},
+         "paper": PAPER["baseline_vs_ul"], "ours": _both_means(pd, 'ul_alone', 'baseline'), "note": why_base},
         {"seed": "002", "item": "both controllers vs UL alone (abstract; Discussion: 'more than half')",
          "paper": "beyond -50 % (more than halved)",
-         "ours": f"mean of 5 shifts: baseline {pd[('ul_alone', 'baseline', 'mean')]:+.0f} %, follower "
-         f"{pd[('ul_alone', 'posture_follower', 'mean')]:+.0f} %; steady at neutral: baseline "
+         "ours": f"mean of 5 shifts: baseline {_both_means(pd, 'ul_alone', 'baseline')}, follower "
+         f"{_both_means(pd, 'ul_alone', 'posture_follower')}; steady at neutral: baseline "
          f"{100 * (steady['baseline'] / steady['ul_alone'] - 1):+.0f} %, follower "
          f"{100 * (steady['posture_follower'] / steady['ul_alone'] - 1):+.0f} %", "note": why_base},
         {"seed": "002", "item": "steady UL effort at neutral (2-5 s), UL alone", "paper": PAPER["steady_ul_alone"],
@@ -333,16 +343,17 @@ def fig10(out, summary):
     pdiff = {(r["reference"], r["other"], r["target"]): r for r in summary["percent_differences"]}
     fig, ax = plt.subplots(figsize=(9, 4.5))
     width = 0.27
-    x = np.arange(len(TARGETS) + 1)
+    columns = list(TARGETS) + [str(k) for k in Eq15Mean]        # the five shifts, then both means, labelled
+    x = np.arange(len(columns))
     rows = []
     for k, (ref, other) in enumerate(PAIRS):
-        vals = [pdiff[(ref, other, t)]["percent_difference"] for t in list(TARGETS) + ["mean"]]
+        vals = [pdiff[(ref, other, t)]["percent_difference"] for t in columns]
         ax.bar(x + (k - 1) * width, vals, width, label=_pair_label(ref, other))
-        for t, v in zip(list(TARGETS) + ["mean"], vals):
+        for t, v in zip(columns, vals):
             rows.append([ref, other, t, pdiff[(ref, other, t)]["reference_effort_N"],
                          pdiff[(ref, other, t)]["other_effort_N"], v])
     ax.axhline(0, color="k", lw=0.8)
-    ax.set_xticks(x, [TARGET_LABELS[t] for t in TARGETS] + ["mean"])
+    ax.set_xticks(x, [TARGET_LABELS[t] for t in TARGETS] + ["mean of\nshift %", "% of mean\nefforts"])
     ax.set_ylabel("% difference in mean UL effort (Eq. 15; > 0: less effort)")
     ax.legend(fontsize=8)
     ax.grid(axis="y", alpha=0.3)
@@ -373,8 +384,8 @@ def _variant_lines(summary) -> list[str]:
     for t in TARGETS:
         lines.append(f"| {t.replace('_', ' ')} | {eff['baseline'][t]:.1f} | {eff['posture_follower'][t]:.1f} | "
                      f"{eff[v][t]:.1f} | {pd[('baseline', v, t)]:+.0f} % | {pd[('ul_alone', v, t)]:+.0f} % |")
-    lines += ["", f"Mean of the five shifts: {pd[('baseline', v, 'mean')]:+.0f} % against baseline, "
-              f"{pd[('ul_alone', v, 'mean')]:+.0f} % against UL alone (paper, follower: -34 % and -50 %); "
+    lines += ["", f"Over the five shifts: {_both_means(pd, 'baseline', v)} against baseline, "
+              f"{_both_means(pd, 'ul_alone', v)} against UL alone (paper, follower: -34 % and -50 %); "
               f"less effort than baseline in {len(better)} of 5 shifts ({', '.join(better) or 'none'}).", ""]
     return lines
 
@@ -396,11 +407,11 @@ def table(path, summary, runs, subject_dir=None) -> Path:
         "Changes in mean effort (negative = less effort with the second condition; the paper's 'reductions' "
         "are quoted with a minus sign):", "",
         "| quantity | Audu et al. 2014 | ours |", "|---|---|---|",
-        f"| posture follower vs UL alone, mean of 5 shifts | {PAPER['follower_vs_ul']} | "
-        f"{-pdiff[('ul_alone', 'posture_follower', 'mean')]:+.0f} % |",
-        f"| posture follower vs baseline, mean of 5 shifts | {PAPER['follower_vs_baseline']} | "
-        f"{-pdiff[('baseline', 'posture_follower', 'mean')]:+.0f} % |",
-        f"| baseline vs UL alone, mean of 5 shifts | {PAPER['baseline_vs_ul']} | {-pdiff[('ul_alone', 'baseline', 'mean')]:+.0f} % |",
+        *[f"| {CONDITION_LABELS[o]} vs {CONDITION_LABELS[r]}, {EQ15_MEAN_LABELS[k]} | "
+          f"{PAPER[key] if k is Eq15Mean.OF_PERCENTAGES else 'not given'} | {-pdiff[(r, o, str(k))]:+.0f} % |"
+          for r, o, key in (("ul_alone", "posture_follower", "follower_vs_ul"),
+                            ("baseline", "posture_follower", "follower_vs_baseline"),
+                            ("ul_alone", "baseline", "baseline_vs_ul")) for k in Eq15Mean],
         f"| steady effort at neutral (2-5 s), UL alone | {PAPER['steady_ul_alone']} | {steady['ul_alone']:.1f} N |",
         f"| steady effort at neutral (2-5 s), with stimulation | {PAPER['steady_stimulated']} | baseline {steady['baseline']:.1f} N, "
         f"follower {steady['posture_follower']:.1f} N |", "",

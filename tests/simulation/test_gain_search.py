@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from posturemap.muscles.activation_map import seed002_muscles
-from posturemap.simulation.gain_search import (MIRROR_TOLERANCE, GainSearchSettings, Objective, mirror_check,
-                                               mirror_weights, pattern_search, run_gain_search,
-                                               weight_at_nominal_standing)
+from posturemap.simulation.gain_search import (MIRROR_TOLERANCE, BoundSide, GainSearchSettings, Objective,
+                                               SearchStatus, mirror_check, mirror_weights, overall_status,
+                                               pattern_search, run_gain_search, weight_at_nominal_standing)
 from posturemap.simulation.protocol import TARGETS
 from posturemap.infra.executors import make_executor
 from posturemap.simulation.upper_limb import UpperLimbGains
@@ -47,6 +47,46 @@ def test_pattern_search_respects_bounds_and_budget():
         pattern_search(quadratic, np.zeros(3), max_evaluations=0)
 
 
+def test_an_optimum_beyond_a_bound_is_at_bound_and_never_converged():
+    """The quadratic's optimum (0.3, -0.7, 0.1) lies beyond the upper bound 0.1 of the first coordinate and the
+    lower bound -0.2 of the second: the search ends there, reports both gains at their bounds and is not
+    converged; with bounds that hold the optimum the same search converges, no coordinate at a bound."""
+    names = ["K_P x", "K_P y", "K_P z"]
+    out = pattern_search(quadratic, np.zeros(3), step=0.5, min_step=1e-4, lower=[-1, -0.2, -1], upper=[0.1, 1, 1],
+                         max_evaluations=2000, names=names)
+    assert out.status is SearchStatus.AT_BOUND and not out.converged
+    assert [(b.name, b.at_bound) for b in out.at_bound] == [("K_P x", BoundSide.UPPER), ("K_P y", BoundSide.LOWER)]
+    assert out.bounds[2].at_bound is BoundSide.NONE
+    d = out.to_dict()
+    assert d["status"] == "at_bound" and d["converged"] is False and d["at_bound"] == ["K_P x", "K_P y"]
+    inside = pattern_search(quadratic, np.zeros(3), step=0.5, min_step=1e-4, lower=[-1, -1, -1], upper=[1, 1, 1],
+                            max_evaluations=2000, names=names)
+    assert inside.status is SearchStatus.CONVERGED and inside.converged and not inside.at_bound
+    np.testing.assert_allclose(inside.x, [0.3, -0.7, 0.1], atol=2e-4)
+    assert inside.to_dict()["at_bound"] == []
+
+
+def test_near_a_bound_counts_as_at_it_within_the_tolerance():
+    """An optimum 0.5 % inside a bound of a log-gain is at it (default tolerance 1 % of the gain); 5 % inside is
+    not."""
+    def f(points, c):
+        return [float(np.sum((np.asarray(p) - c) ** 2)) for p in points]
+    for inside, expect in ((np.log(1.005), SearchStatus.AT_BOUND), (np.log(1.05), SearchStatus.CONVERGED)):
+        c = np.array([1.0 - inside])
+        res = pattern_search(lambda pts: f(pts, c), np.zeros(1), step=0.25, min_step=1e-5, lower=[-1.0],
+                             upper=[1.0], max_evaluations=2000)
+        assert res.status is expect, (inside, res.x)
+
+
+def test_one_status_for_several_searches():
+    C, B, S = SearchStatus.CONVERGED, SearchStatus.AT_BOUND, SearchStatus.BUDGET_SPENT
+    assert overall_status([C, C]) is C
+    assert overall_status([C, B, S]) is B
+    assert overall_status(["converged", "budget_spent"]) is S
+    with pytest.raises(ValueError):
+        overall_status([])
+
+
 def test_a_search_started_below_its_convergence_step_is_not_converged():
     res = pattern_search(quadratic, np.zeros(3), step=0.1, min_step=0.2, max_evaluations=100)
     assert res.n_iterations == 0 and not res.converged          # no poll was made: nothing is known
@@ -84,6 +124,13 @@ def test_tiny_gain_search_runs_the_seeds_procedure(spec):  # noqa: F811
     assert out["joint"]["n_evaluations"] == 2                    # the joint search polls (at least min_step)
     g = UpperLimbGains.from_dict(out["final_gains"])
     assert np.all(g.KP > 0)
+    # every searched gain is reported against its bounds; converged only when every search converged
+    for rec in [*out["per_condition"].values(), out["joint"]]:
+        assert [b["name"] for b in rec["gain_bounds"]] == [f"K_{t} {a}" for t in "PD" for a in
+                                                           ("x anterior", "y left", "z up")]
+        assert all(b["lower"] < b["upper"] for b in rec["gain_bounds"])
+        assert rec["converged"] == (rec["status"] == "converged")
+    assert out["converged"] == all(r["converged"] for r in [*out["per_condition"].values(), out["joint"]])
     # symmetric search: both shoulders share their gains
     np.testing.assert_allclose(g.KP[0], g.KP[1])
 
@@ -137,3 +184,17 @@ def test_an_asymmetric_body_fails_the_mirror_check_and_the_search_runs_both_side
     assert out["mirror"]["check_at_start"]["max_relative_difference"] > MIRROR_TOLERANCE
     assert out["runs_per_condition"] == {"left": 1, "right": 1}
     assert "check_at_final_gains" not in out["mirror"]
+
+
+def test_the_relative_decrease_criterion_does_not_depend_on_the_objectives_units():
+    """With relative_decrease the forcing function is scaled by |f(x0)|: f and 1000 f take the same path."""
+    def scaled(points):
+        return [1000.0 * v for v in quadratic(points)]
+    kw = dict(step=0.5, min_step=1e-3, max_evaluations=500, sufficient_decrease=10.0, relative_decrease=True)
+    a, b = pattern_search(quadratic, np.ones(3), **kw), pattern_search(scaled, np.ones(3), **kw)
+    assert a.n_evaluations == b.n_evaluations
+    np.testing.assert_array_equal(a.x, b.x)
+    # the absolute criterion does depend on them
+    kw.update(relative_decrease=False)
+    c, d = pattern_search(quadratic, np.ones(3), **kw), pattern_search(scaled, np.ones(3), **kw)
+    assert c.n_evaluations != d.n_evaluations or not np.array_equal(c.x, d.x)

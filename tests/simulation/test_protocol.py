@@ -7,7 +7,8 @@ from posturemap.posture.joint_map import JOINT_ANGLE_MAP
 from posturemap.muscles.activation_map import seed002_coupling, seed002_muscles
 from posturemap.muscles.hill import SEED002_MUSCLES, MuscleSet  # noqa: F401
 from posturemap.posture.polymap import fit_polynomial_map, save_map
-from posturemap.simulation.protocol import (CONDITIONS, TARGETS, ProtocolContext, ProtocolSpec, ShiftTiming, mean_effort,
+from posturemap.simulation.protocol import (CONDITIONS, TARGETS, Eq15Mean, ProtocolContext, ProtocolSpec, ShiftTiming,
+                                 eq15_means, eq15_means_table, mean_effort,
                                  percent_difference, percent_difference_table, run_protocol, spec_from_artifacts,
                                  summarise, target_offset, tracking_error)
 from posturemap.simulation.simulator import SimulationConfig, SimulationResult
@@ -83,8 +84,31 @@ def test_percent_difference_eq15():
     assert get[("ul_alone", "baseline", "forward")] == pytest.approx(30.0)
     assert get[("ul_alone", "posture_follower", "left")] == pytest.approx(30.0)
     assert get[("baseline", "posture_follower", "forward")] == pytest.approx(100 * 20 / 70)
-    assert get[("ul_alone", "baseline", "mean")] == pytest.approx(27.5)
-    assert len(rows) == 3 * 3
+    assert get[("ul_alone", "baseline", "mean_of_shift_percentages")] == pytest.approx(27.5)
+    assert get[("ul_alone", "baseline", "percent_of_mean_efforts")] == pytest.approx(100 * (90 - 65) / 90)
+    assert len(rows) == 3 * 4
+
+
+def test_eq15s_two_means_differ_and_are_labelled():
+    """The mean of the per-shift percentages weighs the shifts alike; the percentage of the mean efforts weighs
+    them by effort: one shift where the controller fails (its effort quadruples) moves the two apart."""
+    efforts = {"ul_alone": {"forward": 100.0, "left": 100.0, "right": 400.0},
+               "baseline": {"forward": 50.0, "left": 50.0, "right": 1600.0}}
+    m = eq15_means(efforts, "ul_alone", "baseline")
+    assert m.targets == ("forward", "left", "right")
+    assert m.mean_of_shift_percentages == pytest.approx((50 + 50 - 300) / 3)
+    assert m.percent_of_mean_efforts == pytest.approx(100 * (200 - 1700 / 3) / 200)
+    assert m.value(Eq15Mean.OF_PERCENTAGES) == m.mean_of_shift_percentages
+    d = m.to_dict()
+    assert d["mean_of_shift_percentages"] == m.mean_of_shift_percentages and "Figure 10" in d["labels"][
+        "mean_of_shift_percentages"]
+    rows = {r["target"]: r for r in percent_difference_table(efforts)}
+    assert rows["mean_of_shift_percentages"]["percent_difference"] == pytest.approx(m.mean_of_shift_percentages)
+    assert rows["percent_of_mean_efforts"]["percent_difference"] == pytest.approx(m.percent_of_mean_efforts)
+    assert "mean" not in rows                               # no unlabelled mean
+    assert eq15_means_table(efforts)["ul_alone/baseline"]["percent_of_mean_efforts"] == m.percent_of_mean_efforts
+    with pytest.raises(ValueError, match="no shift"):
+        eq15_means(efforts, "ul_alone", "posture_follower")
 
 
 SHORT = ShiftTiming(stabilise=0.5, ramp=1.0, dwell=0.5, ramp_back=1.0, stabilise_end=0.5)
@@ -169,7 +193,9 @@ def test_protocol_runs_all_conditions_and_summarises(spec, tmp_path):
             assert mean_effort(res.t, res.shoulder_forces, window, res.torso_moments,
                                res.walker_lever_arm) == pytest.approx(m["mean_effort_N"], rel=0.05)
     s = summarise(metrics)
-    assert {r["target"] for r in s["percent_differences"]} == {"forward", "left", "mean"}
+    assert {r["target"] for r in s["percent_differences"]} == {"forward", "left", "mean_of_shift_percentages",
+                                                               "percent_of_mean_efforts"}
+    assert set(s["eq15_means"]) == {"ul_alone/baseline", "ul_alone/posture_follower", "baseline/posture_follower"}
     assert not s["failed"]
     # with no stimulation the body follows the arms; with the follower the muscles change the load
     res_pf = SimulationResult.load(tmp_path / "posture_follower_left.npz")
