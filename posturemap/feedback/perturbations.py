@@ -7,12 +7,13 @@ by a 0.5-Hz metronome; external perturbations were force pulses < 300 ms and
 
 One-arm support (:class:`OneArmSupport`).  The left shoulder gets seed 002's
 PD upper-limb force; the right shoulder gets none from the handle (the right
-arm is busy).  Our model is not statically stable on one arm with the
-simulator's default joint tone (two slow modes, about -5 N m/rad, in hip
-adduction/rotation); the seed-000 protocol therefore raises the hip-adduction,
-hip-rotation and subtalar tone from 40 to 80 N m/rad (:data:`ONE_ARM_TONE`),
-which makes every mode stable (``simulation.stance_stability``).  Our
-assumption; the seed's subject stood steadily on one arm.
+arm is busy).  No stimulation holds this stance on the published passive model
+(:func:`one_arm_simulator` gives the stiffness numbers), so the seed-000
+protocol keeps Anderson & Pandy's limit moments plus a linear joint tone
+(:data:`ONE_ARM_TONE`: posturemap 0.1's tone with hip adduction, hip rotation
+and subtalar inversion at 80 N m/rad), which makes every mode stable
+(``simulation.stance_stability``).  Our assumption; the seed's subject stood
+steadily on one arm at her standing minima.
 
 The reaching arm (:class:`ReachingArm`).  The arm is lumped into the trunk of
 our model, so its weight is already there; what the reach adds is
@@ -135,21 +136,20 @@ def with_loaded_dynamics(sim: Simulator, support=("right", "left")) -> Simulator
 
 def one_arm_simulator(setup, duration: float, passive: PassiveJoints | None = None, **config) -> Simulator:
     """A :class:`Simulator` of the seed-000 subject standing on the left arm, with :class:`LoadedDynamics`."""
-    # Seed 000's one-arm stance keeps posturemap 0.1's body (limit moments + the linear tone ONE_ARM_TONE,
-    # OUR ASSUMPTION, no walker torso support), stated in README and REPORT.  Measured: on the published
-    # passive model (PassiveJoints()) with a one-arm walker support (WalkerSupport(n_arms=1)), under the
-    # standing-minimum stimulation, the subject collapses sideways onto the support arm within 2 s (447 N
-    # on it, CoM 22 cm to the left, left knee 41 deg); at strength 0.5 too.  One hand on a handle also
-    # resists trunk roll, which WalkerSupport (pitch only) does not model; that is the missing element.
-    # Measured since (stance_stability at the quiet-standing posture, the left arm's seed-002 springs, the
-    # standing-minimum muscles' stiffness): on the published passive model two modes are unstable with
-    # WalkerSupport(n_arms=1) (-26 N m/rad: trunk pitch + hip rotation; -17 N m/rad: hip adduction +
-    # subtalar sway).  A one-hand torso impedance about pitch and yaw (k_hand d^2 each) removes the first
-    # only from k_hand >= 750 N/m (the published range's upper half); the frontal sway mode stays at
-    # -17.4 N m/rad at any hand stiffness (2000 N/m tried): the one-arm stance needs frontal-plane hip
-    # stiffness our sourced body does not have.  Re-measured with DeMers et al. 2017's ankle ligaments in the
-    # published model, a one-hand torso impedance about pitch, roll and yaw: -17.9 N m/rad at k_hand = 500 N/m
-    # (trunk pitch), -0.7 at 1000 (frontal sway; -2.2 without the ligaments), stable (+3.3) only at 2000 N/m.
+    # Seed 000's one-arm stance keeps the tone ONE_ARM_TONE on Anderson & Pandy's limit moments (OUR ASSUMPTION,
+    # stated in README and REPORT) because no stimulation holds it on the published body.  Stiffness at the
+    # quiet posture (stance_stability; the left arm's seed-002 springs, the right arm's off; muscle_stiffness of
+    # the channels' activations): least stable mode -84.5 N m/rad at the standing minima, -90.4 with the support
+    # channels at their maximum, -101.4 with all 22 channels at maximum (trunk pitch with hips and ankles, the
+    # shoulders still); with a one-hand torso-pitch support (WalkerSupport(n_arms=1)) -25.3 / -29.7 / -38.2
+    # (hip rotation-adduction with the trunk); with the tone +37.9.  Along that mode the simulator's muscles
+    # (force-length slope and moment-arm change, no short-range stiffness) add -15 to +2 N m/rad at any
+    # stimulation, the published passive moments +10 to +13, the tone +113 to +207: the seed's standing minima
+    # cannot be derived from a stiffness requirement on this muscle model, since no stimulation meets it.  In the
+    # simulator, without the tone the subject collapses onto the support arm within 6 s (228-300 N on it, CoM
+    # 14-20 cm to the left, a hip 41-70 deg), with the one-hand support and every channel at maximum too.  A
+    # one-hand torso impedance about pitch, roll and yaw (not in WalkerSupport) is stable only from
+    # k_hand = 2000 N/m, above the published hand-stiffness range.
     config.setdefault("walker", None)
     cfg = SimulationConfig(duration=duration, passive=passive or PassiveJoints(model="limit_moments", tone=ONE_ARM_TONE),
                            **config)

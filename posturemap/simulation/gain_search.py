@@ -398,7 +398,31 @@ def search_record(obj: Objective, res: SearchResult) -> dict:
                       "lower": float(ref * np.exp(b.lower)), "upper": float(ref * np.exp(b.upper)),
                       "at_bound": str(b.at_bound)})
     return {"status": rec["status"], "converged": rec["converged"], "at_bound": rec["at_bound"], "gain_bounds": gains,
-            "n_evaluations": res.n_evaluations, "n_iterations": res.n_iterations, "history": rec["history"]}
+            "final_poll": final_poll(obj, res), "n_evaluations": res.n_evaluations, "n_iterations": res.n_iterations,
+            "history": rec["history"]}
+
+
+def final_poll(obj: Objective, res: SearchResult) -> list[dict]:
+    """How J changes around the result: per searched gain, the relative change of J at the last poll's points
+    x +/- Delta e_i (Delta = the step of the last poll, a factor exp(Delta) on the gain; from the objective's
+    log; None where that point was not evaluated, e.g. clipped at a bound or the budget ran out).  Both > 0:
+    the result is a minimum at that resolution; values near 0: J hardly depends on that gain there."""
+    x = np.asarray(res.x, dtype=float)
+    delta = 2.0 * res.step if res.status in (SearchStatus.CONVERGED, SearchStatus.AT_BOUND) else res.step
+    seen = {}
+    for row in obj.log:
+        d = np.asarray(row["x"], dtype=float) - x
+        nz = np.flatnonzero(np.abs(d) > 1e-12)
+        if nz.size == 1 and abs(abs(d[nz[0]]) - delta) < 1e-9:
+            seen[(int(nz[0]), float(np.sign(d[nz[0]])))] = row["f"]
+    scale = abs(res.f) if res.f else 1.0
+    out = []
+    for i, name in enumerate(obj.names):
+        down, up = seen.get((i, -1.0)), seen.get((i, 1.0))
+        out.append({"name": name, "factor": float(np.exp(delta)),
+                    "relative_change_down": None if down is None else float((down - res.f) / scale),
+                    "relative_change_up": None if up is None else float((up - res.f) / scale)})
+    return out
 
 
 def overall_status(statuses) -> SearchStatus:

@@ -82,7 +82,8 @@ CAPTIONS = {
     "fig9_effort.png": "Seed 002, Figure 9: upper-limb effort histories of the five shifts, UL alone, baseline "
                        "stimulation and posture follower (ours).",
     "fig10_percent_difference.png": "Seed 002, Figure 10: percent difference in mean UL effort (Eq. 15, 0.25-30 s; "
-                                    "> 0 = less effort) for every pair of conditions and shift (ours).",
+                                    "> 0 = less effort) for every pair of conditions and shift, then both means over the shifts: the mean of "
+                                    "the per-shift percentages (as the paper's) and the percentage of the mean efforts (ours).",
 }
 
 

@@ -97,6 +97,15 @@ def main(results: Path, subject_dir: Path) -> list[Path]:
     j = out["joint"]
     lines.append(f"| joint, all three conditions (from the mean) | {j['objective_at_mean']:.4g} | {j['objective']:.4g} "
                  f"| {j['n_evaluations']} | {j['n_iterations']} | {_status(j)} | {', '.join(j.get('at_bound', [])) or 'none'} |")
+    poll = j.get("final_poll")
+    if poll:
+        def pct(v):
+            return "not evaluated" if v is None else f"{100 * v:+.3f} %"
+        lines += ["", f"How Eq. 14 changes around the final gains (the joint search's last poll: each gain alone "
+                  f"divided and multiplied by {poll[0]['factor']:.3g}; > 0 = worse; both > 0: a minimum at that "
+                  "resolution, near 0: J hardly depends on the gain there):", "",
+                  "| gain (our axes) | gain / factor | gain x factor |", "|---|---|---|"]
+        lines += [f"| {r['name']} | {pct(r['relative_change_down'])} | {pct(r['relative_change_up'])} |" for r in poll]
     sym = ("symmetric (one gain per axis for both shoulders: our model and the shift set are mirror-symmetric)"
            if s["symmetric"] else "all 12 gains")
     lines += ["", f"Search: compass (generating-set) search in log-gains, bounds 1/{s['bound_factor']:g}-"

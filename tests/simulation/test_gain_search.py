@@ -6,7 +6,8 @@ import pytest
 from posturemap.muscles.activation_map import seed002_muscles
 from posturemap.simulation.gain_search import (MIRROR_TOLERANCE, BoundSide, GainSearchSettings, Objective,
                                                SearchStatus, mirror_check, mirror_weights, overall_status,
-                                               pattern_search, run_gain_search, weight_at_nominal_standing)
+                                               final_poll, pattern_search, run_gain_search,
+                                               weight_at_nominal_standing)
 from posturemap.simulation.protocol import TARGETS
 from posturemap.infra.executors import make_executor
 from posturemap.simulation.upper_limb import UpperLimbGains
@@ -130,6 +131,7 @@ def test_tiny_gain_search_runs_the_seeds_procedure(spec):  # noqa: F811
                                                            ("x anterior", "y left", "z up")]
         assert all(b["lower"] < b["upper"] for b in rec["gain_bounds"])
         assert rec["converged"] == (rec["status"] == "converged")
+        assert [r["name"] for r in rec["final_poll"]] == [b["name"] for b in rec["gain_bounds"]]
     assert out["converged"] == all(r["converged"] for r in [*out["per_condition"].values(), out["joint"]])
     # symmetric search: both shoulders share their gains
     np.testing.assert_allclose(g.KP[0], g.KP[1])
@@ -198,3 +200,20 @@ def test_the_relative_decrease_criterion_does_not_depend_on_the_objectives_units
     kw.update(relative_decrease=False)
     c, d = pattern_search(quadratic, np.ones(3), **kw), pattern_search(scaled, np.ones(3), **kw)
     assert c.n_evaluations != d.n_evaluations or not np.array_equal(c.x, d.x)
+
+
+def test_the_final_poll_shows_how_flat_the_objective_is_around_the_result():
+    """A quadratic steep in x0 and flat in x1: the final poll's relative changes are large for x0, ~0 for x1."""
+    import types
+
+    def f(points):
+        vals = [float(1.0 + 100 * (p[0] - 0.3) ** 2 + 1e-6 * p[1] ** 2) for p in points]
+        obj.log += [{"x": list(map(float, p)), "f": v} for p, v in zip(points, vals)]
+        return vals
+    obj = types.SimpleNamespace(names=["steep", "flat"], log=[])
+    res = pattern_search(f, np.array([0.25, 0.0]), step=0.5, min_step=0.01, max_evaluations=500, batch=None)
+    assert res.converged
+    rows = {r["name"]: r for r in final_poll(obj, res)}
+    assert rows["steep"]["relative_change_down"] > 1e-3 and rows["steep"]["relative_change_up"] > 1e-3
+    assert abs(rows["flat"]["relative_change_up"]) < 1e-6 and abs(rows["flat"]["relative_change_down"]) < 1e-6
+    assert rows["steep"]["factor"] == pytest.approx(np.exp(2 * res.step))
