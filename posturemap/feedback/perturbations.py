@@ -53,7 +53,9 @@ from ..simulation.dynamics import ClosedChainDynamics, StepLog
 from ..muscles.passive import LEGACY_TONE, PassiveJoints
 from ..simulation.simulator import SimulationConfig, Simulator
 from ..config.subject import GRAVITY
-from ..simulation.upper_limb import UpperLimbPD
+from ..simulation.stability import muscle_stiffness, stance_stability
+from ..simulation.upper_limb import UpperLimbGains, UpperLimbPD
+from ..simulation.walker import WalkerSupport
 
 INCH = 0.0254
 ONE_ARM_TONE = tuple(sorted({**dict(LEGACY_TONE), "hip_adduction": 80.0, "hip_rotation": 80.0,
@@ -138,8 +140,7 @@ def one_arm_simulator(setup, duration: float, passive: PassiveJoints | None = No
     """A :class:`Simulator` of the seed-000 subject standing on the left arm, with :class:`LoadedDynamics`."""
     # Seed 000's one-arm stance keeps the tone ONE_ARM_TONE on Anderson & Pandy's limit moments (OUR ASSUMPTION,
     # stated in README and REPORT) because no stimulation holds it on the published body.  Stiffness at the
-    # quiet posture (stance_stability; the left arm's seed-002 springs, the right arm's off; muscle_stiffness of
-    # the channels' activations): least stable mode -84.5 N m/rad at the standing minima, -90.4 with the support
+    # quiet posture (one_arm_stiffness): least stable mode -84.5 N m/rad at the standing minima, -90.4 with the support
     # channels at their maximum, -101.4 with all 22 channels at maximum (trunk pitch with hips and ankles, the
     # shoulders still); with a one-hand torso-pitch support (WalkerSupport(n_arms=1)) -25.3 / -29.7 / -38.2
     # (hip rotation-adduction with the trunk); with the tone +37.9.  Along that mode the simulator's muscles
@@ -156,6 +157,25 @@ def one_arm_simulator(setup, duration: float, passive: PassiveJoints | None = No
     z = np.asarray(setup.z, dtype=float)
     dyn = LoadedDynamics(setup.model, setup.muscles, cfg.passive, z[6:], cfg.baumgarte_kp, compile=cfg.compile)
     return Simulator(setup.model, setup.muscles, z, cfg, OneArmSupport(period=cfg.upper_limb_period), dynamics=dyn)
+
+
+def one_arm_stiffness(setup, pulse_widths=None, passive: PassiveJoints | None = None,
+                      walker: WalkerSupport | None = None, gains: UpperLimbGains | None = None) -> dict:
+    """Static stability of seed 000's one-arm stance at the quiet posture (:func:`stance_stability`'s record).
+
+    The left shoulder's PD springs (``gains``, default seed 002's Table), none on the right (the reaching arm:
+    a negligible 1e-9 N/m, the gains must be > 0); ``passive`` (default the published model); the muscles'
+    stiffness (:func:`muscle_stiffness`) at the channels' activations for ``pulse_widths`` (us; default the
+    standing minima); ``walker``: a torso-pitch support, none by default as in :func:`one_arm_simulator`."""
+    gains = gains or UpperLimbGains.paper()
+    kp = gains.KP.copy()
+    kp[0] = 1e-9
+    one_arm = UpperLimbGains(kp, gains.KD)
+    pw = setup.table.pw_min if pulse_widths is None else np.asarray(pulse_widths, dtype=float)
+    acts = setup.table.activations(pw, tuple(setup.muscles.names))
+    km = muscle_stiffness(setup.model, setup.muscles, acts, setup.z)
+    return stance_stability(setup.model, setup.z, gains=one_arm, passive=passive or PassiveJoints(),
+                            extra_stiffness=km, walker=walker)
 
 
 def for_duration(sim: Simulator, duration: float) -> Simulator:
