@@ -25,8 +25,8 @@ searched as log(K / K_paper), bounded to [1/1000, 1000] x the seed's Table (:dat
 numerical domain; the 5-ms loop's stability, through Eq. 14, keeps the optimum inside).  A search
 whose result has a gain within :data:`BOUND_TOLERANCE` (1 %) of a bound is
 :attr:`SearchStatus.AT_BOUND`, never converged (with bounds at 10 x the Table, K_P x, K_P y and K_D z
-all ended on them).  A poll point counts when it lowers J by more than 1e-3 step^2 J(start)
-(``GainSearchSettings.sufficient_decrease``, relative so it does not depend on J's units).
+all ended on them).  A poll point counts when it lowers J by more than 1e-3 step^2 J (J at the current
+point; ``GainSearchSettings.sufficient_decrease``, relative so it does not depend on J's units).
 
 Procedure (seed 002): optimise per condition (upper limbs alone, baseline,
 posture follower) from the seed's Table; average the three gain sets; then
@@ -168,8 +168,9 @@ def pattern_search(f_batch, x0, *, step: float = np.log(2.0), min_step: float = 
     (x's units; the default is 1 % of a gain searched as its log) is reported at that bound (``names`` label
     the coordinates), and the search is then :attr:`SearchStatus.AT_BOUND`, never converged: its polls were
     clipped there, so f beyond the bound was never seen.  A poll point is accepted when it lowers f by more
-    than ``sufficient_decrease * step^2`` (Kolda, Lewis & Torczon 2003's forcing function), times |f(x0)|
-    when ``relative_decrease`` (so the criterion does not depend on f's units).
+    than ``sufficient_decrease * step^2`` (Kolda, Lewis & Torczon 2003's forcing function), times |f| at the
+    current point when ``relative_decrease`` (a relative decrease: the criterion does not depend on f's units
+    or on how far f has come down).
     """
     x = np.asarray(x0, dtype=float).copy()
     n = x.size
@@ -190,7 +191,6 @@ def pattern_search(f_batch, x0, *, step: float = np.log(2.0), min_step: float = 
     else:
         fx = float(f0)
     history = [(0, evals, fx, step)]
-    rho = sufficient_decrease * (abs(fx) if relative_decrease else 1.0)
     directions = [(i, s) for i in range(n) for s in (1.0, -1.0)]
     it, stalled = 0, False
     while step >= min_step and evals < max_evaluations and (max_iterations is None or it < max_iterations):
@@ -213,6 +213,7 @@ def pattern_search(f_batch, x0, *, step: float = np.log(2.0), min_step: float = 
             values = [float(v) for v in f_batch(chunk)]
             evals += len(chunk)
             best = int(np.argmin(values))
+            rho = sufficient_decrease * (abs(fx) if relative_decrease else 1.0)
             if values[best] < fx - rho * step ** 2:
                 x, fx = chunk[best], values[best]
                 d = dirs[start + best]
@@ -449,8 +450,8 @@ class GainSearchSettings:
     # the gains' search domain, 1/bound_factor to bound_factor x the seed's Table (see BOUND_NOTE)
     bound_factor: float = 1000.0
     batch: int | None = 1          # points per poll chunk (opportunistic); None = complete polls
-    # a poll point is a success when it lowers Eq. 14 by more than this x step^2 x the search's start value:
-    # moves that gain less than ~0.02 % of J per factor-1.5 step are not worth their 9-run evaluations
+    # a poll point is a success when it lowers Eq. 14 by more than this x step^2 x J at the current point: a
+    # move that gains less than 0.016 % of J at a factor-1.5 step (0.048 % at x2) is not worth its runs
     sufficient_decrease: float = 1e-3
 
     def __post_init__(self):

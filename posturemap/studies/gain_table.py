@@ -30,6 +30,9 @@ def _runs_text(out: dict) -> str:
             f"{final.get('max_relative_difference', float('nan')):.2g} at the final gains, tolerance {start['tolerance']:g}")
 
 
+FLAT = 5e-4    # a gain whose final-poll changes of J are all below this (relative) is not decided by Eq. 14
+
+
 def _status(d: dict) -> str:
     """A search's status as recorded (gains.json before the at_bound rule: from its converged flag)."""
     return d.get("status") or ("converged" if d.get("converged") else "NOT converged")
@@ -106,6 +109,13 @@ def main(results: Path, subject_dir: Path) -> list[Path]:
                   "resolution, near 0: J hardly depends on the gain there):", "",
                   "| gain (our axes) | gain / factor | gain x factor |", "|---|---|---|"]
         lines += [f"| {r['name']} | {pct(r['relative_change_down'])} | {pct(r['relative_change_up'])} |" for r in poll]
+        flat = [r["name"] for r in poll if all(v is not None and abs(v) < FLAT for v in
+                                               (r["relative_change_down"], r["relative_change_up"]))]
+        if flat:
+            lines += ["", f"Eq. 14 changes by less than {100 * FLAT:g} % when any of {', '.join(flat)} is divided or "
+                      f"multiplied by {poll[0]['factor']:.3g}: on this body the objective does not decide "
+                      f"{'that gain' if len(flat) == 1 else 'those gains'}; the values above are where the search "
+                      "stopped (its sufficient-decrease criterion), not a sharp optimum."]
     sym = ("symmetric (one gain per axis for both shoulders: our model and the shift set are mirror-symmetric)"
            if s["symmetric"] else "all 12 gains")
     lines += ["", f"Search: compass (generating-set) search in log-gains, bounds 1/{s['bound_factor']:g}-"

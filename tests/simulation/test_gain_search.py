@@ -189,7 +189,7 @@ def test_an_asymmetric_body_fails_the_mirror_check_and_the_search_runs_both_side
 
 
 def test_the_relative_decrease_criterion_does_not_depend_on_the_objectives_units():
-    """With relative_decrease the forcing function is scaled by |f(x0)|: f and 1000 f take the same path."""
+    """With relative_decrease the forcing function is scaled by |f|: f and 1000 f take the same path."""
     def scaled(points):
         return [1000.0 * v for v in quadratic(points)]
     kw = dict(step=0.5, min_step=1e-3, max_evaluations=500, sufficient_decrease=10.0, relative_decrease=True)
