@@ -68,7 +68,7 @@ SCHEMA = {
         "initial_step_factor": (float, 1.01, 10.0, "", 2.0, "first poll step of the compass search, as a gain factor"),
         "min_step_factor": (float, 1.001, 5.0, "", 1.5,
                             "convergence criterion: the search has converged when its step (a gain factor) is below "
-                            "this, i.e. no gain change by this factor lowers Eq. 14"),
+                            "this, i.e. no gain change by this factor lowers Eq. 14, and no gain is at a search bound"),
     },
     "seed000": {
         "subject": (str, None, None, "", "nataraj2012", "subject of the CoM-acceleration feedback studies"),

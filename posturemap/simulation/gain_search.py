@@ -73,8 +73,9 @@ SCHEMA = "posturemap.gain_search"
 # Where the search bounds come from (GainSearchSettings.bound_factor, 1000 by default)
 BOUND_NOTE = ("a numerical domain, not a physical limit: the 5-ms PD loop bounds the gains well inside it -- "
               "measured at the seed-002 subject's committed gains (K_D x 245 N s/m), the forward shift's Eq. 14 effort "
-              "term grows 2.5-fold from K_P x = 28 to 32 x the Table and 300,000-fold at 40 x (the loop oscillates), so "
-              "Eq. 14 itself has its optimum inside; a gain that still reached the domain's edge would be at_bound")
+              "term grows 2.5-fold from K_P x = 28 to 32 x the Table and 300,000-fold at 40 x (the loop oscillates; a "
+              "larger K_D x moves the limit: 54 x ran stably with K_D x = 10 x), so Eq. 14 itself has its optimum "
+              "inside; a gain that still reached the domain's edge would be at_bound")
 
 
 # --- a small generating-set search ------------------------------------------------------------------
