@@ -24,7 +24,9 @@ alone cannot hold the trunk's pitch); the mean effort is
 its integral over 0.25 s <= t <= 30 s divided by the interval (the forces are
 held between the 5-ms updates, so the integral is exact).  Percent difference
 between a reference condition and another: (E_ref - E_co) / E_ref * 100 (> 0:
-the other condition needs less effort).  CoM tracking error: RMS over the same
+the other condition needs less effort).  Over the five shifts it is averaged two ways, both reported
+and labelled (:func:`eq15_means`): the mean of the per-shift percentages (as seed 002's Figure 10) and
+the percentage of the mean efforts.  CoM tracking error: RMS over the same
 window of the horizontal distance between the actual and commanded CoM.
 """
 
