@@ -25,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from .anthropometry import anthropometry
-from ..config.subject import Subject, load_subject
+from ..config.subject import GRAVITY, Subject, load_subject
 from .symbolic import KinematicsFunctions
 from .urdf_builder import GENERATOR_VERSION, build_urdf
 from .urdf_transform import UrdfEditError, add_fixed_frames, rotate_link_axes
@@ -86,6 +86,10 @@ class StandingModel:
 
     def __init__(self, model: pin.Model, urdf_text: str, stance: StanceConfig, subject: Subject | None = None,
                  source: str = ""):
+        # one gravity constant for the whole project (standard gravity, config.subject.GRAVITY), not
+        # Pinocchio's default 9.81 m/s^2: the statics, the simulator, the stiffness model and the .osim
+        # export all use this model's field
+        model.gravity.linear = np.array([0.0, 0.0, -GRAVITY])
         self.model = model
         self.data = model.createData()
         self.urdf_text = urdf_text
@@ -304,7 +308,8 @@ def check_neutral(model: StandingModel, z, com) -> dict:
 
 def model_hash_of(urdf_text: str, stance: StanceConfig) -> str:
     """The model's identity: a hash of its URDF text and stance (what every artifact records)."""
-    payload = json.dumps({"urdf": urdf_text, "stance": dataclasses.asdict(stance)}, sort_keys=True)
+    payload = json.dumps({"urdf": urdf_text, "stance": dataclasses.asdict(stance), "gravity_m_s2": GRAVITY},
+                         sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
 

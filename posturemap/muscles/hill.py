@@ -351,15 +351,42 @@ class MuscleSet:
         z = self.model.kin.z
         lmt = self._length_expr
         jac = ca.jacobian(lmt, z)
-        along = lmt - dm(self.tendon_slack_length)
-        lm = ca.sqrt(along**2 + dm(self._fiber_width**2))
-        cos_alpha = along / lm
+        cos_alpha, x = self._fiber_expr(lmt)
         vm = ca.mtimes(jac, zdot) * cos_alpha
-        x = lm / dm(self.optimal_fiber_length)
         v = vm / dm(self.max_contraction_velocity * self.optimal_fiber_length)
         f0 = dm(self.max_isometric_force) if max_isometric_force is None else max_isometric_force
         f = f0 * (activation * _fl(x, ca) * _fv(v, ca) + _fpe(x, ca)) * ca.fmax(cos_alpha, 0)
         return f, jac
+
+    def _fiber_expr(self, lmt):
+        """(cos of the pennation angle, normalised fibre length) at musculotendon lengths ``lmt`` (CasADi):
+        the rigid-tendon fibre geometry :meth:`force_expr` and :meth:`isometric_slope_function` share."""
+        along = lmt - ca.DM(self.tendon_slack_length)
+        lm = ca.sqrt(along**2 + ca.DM(self._fiber_width**2))
+        return along / lm, lm / ca.DM(self.optimal_fiber_length)
+
+    def isometric_slope_function(self) -> ca.Function:
+        """CasADi Function lmt (m) -> (active force per unit activation, passive force, their slopes d/d lmt):
+        N, N, N/m, N/m -- the zero-velocity forces of :meth:`force_expr` as functions of each musculotendon
+        length (rigid tendon: the force-length curves through the pennation geometry), for the muscles'
+        stiffness (:mod:`posturemap.muscles.stiffness`)."""
+        lmt = ca.SX.sym("lmt", self.n)
+        cos_alpha, x = self._fiber_expr(lmt)
+        transmit = ca.fmax(cos_alpha, 0)
+        f0 = ca.DM(self.max_isometric_force)
+        f_act, f_pas = f0 * _fl(x, ca) * transmit, f0 * _fpe(x, ca) * transmit
+        ones = ca.DM.ones(self.n)      # each force depends on its own length only: the Jacobians are diagonal
+        return ca.Function("isometric_slopes", [lmt], [f_act, f_pas, ca.jtimes(f_act, lmt, ones),
+                                                       ca.jtimes(f_pas, lmt, ones)],
+                           ["lmt"], ["f_act", "f_pas", "k_act", "k_pas"])
+
+    def length_hessian_function(self) -> ca.Function:
+        """CasADi Function z -> the Hessians of the musculotendon lengths, d^2 l_i / dz^2 (nz x nz*n, m per rad^2:
+        muscle i's block is columns i*nz to (i+1)*nz) -- minus the moment arms' change with posture, dr/dq."""
+        z = self.model.kin.z
+        return ca.Function("musculotendon_length_hessians", [z],
+                           [ca.horzcat(*[ca.hessian(self._length_expr[i], z)[0] for i in range(self.n)])], ["z"],
+                           ["d2lmt_dz2"])
 
     def force_function(self) -> ca.Function:
         """CasADi Function (activation, z, zdot) -> musculotendon forces, for NLPs."""

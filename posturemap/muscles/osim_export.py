@@ -41,11 +41,11 @@ import numpy as np
 import pinocchio as pin
 
 from .hill import ACTIVATION_SMOOTHING, ACTIVE_FORCE_WIDTH_SCALE, MuscleSet, TAU_ACTIVATION, TAU_DEACTIVATION
+from ..config.subject import GRAVITY  # m/s^2: the one constant the Pinocchio model uses too (model.standing)
 from ..model.symbolic import joint_axis
 
 
 BASE_COORDINATES = ("pelvis_tx", "pelvis_ty", "pelvis_tz", "pelvis_roll", "pelvis_pitch", "pelvis_yaw")
-GRAVITY = 9.80665
 
 
 def _num(v: float) -> str:

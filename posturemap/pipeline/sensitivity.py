@@ -56,7 +56,7 @@ from ..posture.polymap import load_map
 from ..simulation.gain_search import MIRROR_TOLERANCE
 from ..simulation.protocol import (CONDITIONS, MIRROR_IMAGES, TARGETS, ProtocolContext, ProtocolSpec, run_one,
                                    spec_from_artifacts, steady_effort)
-from ..simulation.stability import follower_stiffness, muscle_stiffness, stance_stability
+from ..simulation.stability import follower_stiffness, stance_stability
 from ..simulation.upper_limb import UpperLimbGains
 from .folders import locked, subject_source
 from .seed002 import protocol_companions, protocol_key
@@ -188,11 +188,17 @@ def _stability(spec: ProtocolSpec, gains: UpperLimbGains) -> dict:
     """Stance stability at neutral with the muscles' stiffness under baseline stimulation and the posture follower."""
     ctx = ProtocolContext(spec)
     z = ctx.neutral.z
-    stiffness = {"baseline": muscle_stiffness(ctx.model, ctx.muscles, np.clip(ctx.baseline, 0.0, 1.0), z),
-                 "posture_follower": follower_stiffness(ctx.model, ctx.muscles, ctx.activation_map, z)}
+    index = [ctx.activation_map.output_names.index(n) for n in ctx.muscles.names]
+    c0 = ctx.model.com(z)
+    followed = ctx.activation_map.evaluate(float(c0[0]), float(c0[1]), extrapolate=True, clip=(0.0, 1.0))[index]
+    # (activations, the controller's feedback stiffness): the muscles' forces enter the chain's equilibrium too
+    under = {"baseline": (np.clip(ctx.baseline, 0.0, 1.0), None),
+             "posture_follower": (followed, follower_stiffness(ctx.model, ctx.muscles, ctx.activation_map, z,
+                                                               feedback_only=True))}
     out = {}
-    for c, K in stiffness.items():
-        s = stance_stability(ctx.model, z, gains, spec.config.passive, extra_stiffness=K, walker=spec.config.walker)
+    for c, (a, K) in under.items():
+        s = stance_stability(ctx.model, z, gains, spec.config.passive, extra_stiffness=K, walker=spec.config.walker,
+                             muscles=ctx.muscles, activations=a)
         out[c] = {"n_unstable": s["n_unstable"], "min_eigenvalue": s["min_eigenvalue"],
                   "max_eigenvalue": max(s["eigenvalues"]), "worst_mode_joints": s["worst_mode_joints"]}
     return out

@@ -154,10 +154,15 @@ def torso_pitch_gradient(model: StandingModel, z) -> np.ndarray:
 
 
 def support_stiffness(model: StandingModel, z, support: WalkerSupport) -> np.ndarray:
-    """The support's stiffness in z (nz x nz, N m/rad) about posture z: K g g^T, g = d(phi)/dz (the Hessian of
-    K (phi - phi_cmd)^2 / 2 at phi = phi_cmd), for :func:`~posturemap.simulation.stability.stance_stability`."""
+    """The support's stiffness in z (nz x nz, N m/rad, symmetric part) about posture z, as the simulator applies
+    it: the generalized force K (phi_cmd - phi(z)) w(z)^T (w = :func:`torso_angular_y_row`, the moment's map)
+    changes by -K w^T g dz at phi = phi_cmd (g = d(phi)/dz), a stiffness K w^T g whose symmetric part is
+    K (w^T g + g^T w) / 2 -- K g g^T where the torso's angular velocity about y is the pitch rate (no roll or
+    yaw), for :func:`~posturemap.simulation.stability.stance_stability` and the statics."""
     g = torso_pitch_gradient(model, z)
-    return support.stiffness * np.outer(g, g)
+    w = np.asarray(ca.Function("torso_angular_y_row", [model.kin.z], [torso_angular_y_row(model)])(
+        np.asarray(z, dtype=float))).ravel()
+    return 0.5 * support.stiffness * (np.outer(w, g) + np.outer(g, w))
 
 
 __all__ = ["WalkerSupport", "TorsoSupportPD", "support_stiffness", "torso_angular_y_row", "torso_pitch_expr",
