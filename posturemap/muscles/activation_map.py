@@ -95,9 +95,11 @@ def seed002_muscles(model: StandingModel) -> MuscleSet:
 
 def baseline_activations(model: StandingModel, muscles: MuscleSet, neutral_z,
                          settings: StaticsSettings = StaticsSettings(), passive: PassiveJoints = PassiveJoints(),
-                         channels=None) -> dict:
-    """Static solution at the neutral posture: the constant baseline pattern."""
-    res = StaticProblem(model, muscles, settings, passive, channels=channels).solve(np.asarray(neutral_z))
+                         channels=None, support=None) -> dict:
+    """Static solution at the neutral posture: the constant baseline pattern (``support``: as
+    :class:`StaticProblem`'s)."""
+    res = StaticProblem(model, muscles, settings, passive, channels=channels, support=support).solve(
+        np.asarray(neutral_z))
     if not res["solved"]:
         raise RuntimeError(f"statics at the neutral posture did not solve: {res['status']}")
     return res
@@ -125,12 +127,13 @@ def reserve_summary(points, joint_names, threshold: float) -> dict:
 
 def run_statics(grid: dict, model: StandingModel, muscles: MuscleSet,
                 settings: StaticsSettings = StaticsSettings(), passive: PassiveJoints = PassiveJoints(),
-                channels=None) -> dict:
+                channels=None, support=None) -> dict:
     """Force sharing at every feasible grid posture and at neutral, with the body's passive moments.
 
     ``channels`` (e.g. :func:`seed002_coupling`): solve for channel activations, co-activated muscles
-    moving together (:class:`StaticProblem`); None: every muscle on its own."""
-    problem = StaticProblem(model, muscles, settings, passive, channels=channels)
+    moving together (:class:`StaticProblem`); None: every muscle on its own.  ``support``: z -> the supports'
+    stiffness (nz x nz) for the stability-aware force sharing (:class:`StaticProblem`)."""
+    problem = StaticProblem(model, muscles, settings, passive, channels=channels, support=support)
     t0 = time.perf_counter()
     points = []
     for p in grid["points"]:
@@ -155,8 +158,25 @@ def run_statics(grid: dict, model: StandingModel, muscles: MuscleSet,
                     "max_equilibrium_residual": max((p["equilibrium_residual"] for p in points if p["solved"]),
                                                     default=np.nan),
                     "max_reserve_Nm": max((p["max_reserve_Nm"] for p in points if p["solved"]), default=np.nan),
-                    "time_s": elapsed},
+                    **stability_summary(points, neutral, settings), "time_s": elapsed},
     }
+
+
+def stability_summary(points, neutral: dict, settings: StaticsSettings) -> dict:
+    """Counts of the statics' stiffness (:mod:`posturemap.muscles.stable_statics`): ``n_stable`` -- the least
+    eigenvalue meets the requirement's margin; ``n_positive_stiffness`` -- it is > 0 (statically stable at all);
+    ``n_holdable_stable`` -- stable and held with reserves <= the threshold at every joint, the trunk's included;
+    and the neutral posture's least eigenvalue (N m/rad)."""
+    solved = [p for p in points if p["solved"] and "stiffness" in p]
+    lam = [p["stiffness"]["min_eigenvalue_Nm_per_rad"] for p in solved]
+    return {"force_sharing": settings.force_sharing, "stability_requirement": settings.stability.to_dict(),
+            "n_stable": sum(p["meets_stability_margin"] for p in solved),
+            "n_positive_stiffness": sum(p["stable"] for p in solved),
+            "n_holdable_stable": sum(p["meets_stability_margin"] and p["holdable"] for p in solved),
+            "n_holdable_positive_stiffness": sum(p["stable"] and p["holdable"] for p in solved),
+            "min_eigenvalue_range_Nm_per_rad": [min(lam, default=np.nan), max(lam, default=np.nan)],
+            "neutral_min_eigenvalue_Nm_per_rad": neutral.get("stiffness", {}).get("min_eigenvalue_Nm_per_rad"),
+            "neutral_mode": neutral.get("stiffness", {}).get("mode")}
 
 
 MAP_FITS = ("neutral_anchored", "least_squares")

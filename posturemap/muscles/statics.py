@@ -67,6 +67,9 @@ from ..config.subject import GRAVITY
 from ..model.contact import CONTACT_MODELS, sole_wrench_cone
 from ..model.standing import StandingModel
 from .passive import PassiveJoints
+from .stable_statics import (ForceSharing, StabilityReport, StabilityRequirement, StiffnessOfSolution,
+                             reserve_deflection_bound, solve_stable)
+from .stiffness import BodyStiffness
 
 
 STRESS_UNIT = 1e6  # Pa: stresses enter the objective in MPa so all terms are of order one
@@ -100,8 +103,26 @@ class StaticsSettings:
     # How the lower-limb reserves enter (module docstring, "Eq. 5 as constraints"): "least_largest" bounds them
     # where the penalty alone leaves one above the threshold; "penalty" is posturemap <= 0.3 (the penalty only)
     lower_limb_reserves: str = "least_largest"
+    # Stability-aware force sharing (posturemap.muscles.stable_statics): the least stress with the least
+    # eigenvalue of the body's stiffness >= the margin of the requirement below (the default), or "unconstrained"
+    # (Eq. 4-5 alone, the comparison row).  Requirement: the moments left to the arms (up to reserve_threshold)
+    # and the disturbance move the posture by at most the tolerance (StabilityRequirement, its sources)
+    force_sharing: str = ForceSharing.STABILITY_AWARE.value
+    stability_tolerance_deg: float = StabilityRequirement.tolerance_deg
+    stability_disturbance_Nm: float = StabilityRequirement.disturbance_Nm
+
+    @property
+    def stability(self) -> StabilityRequirement:
+        return StabilityRequirement(self.stability_tolerance_deg, self.stability_disturbance_Nm,
+                                    self.reserve_threshold)
 
     def __post_init__(self):
+        try:
+            object.__setattr__(self, "force_sharing", ForceSharing(self.force_sharing).value)
+        except ValueError:
+            raise ValueError(f"unknown force_sharing {self.force_sharing!r}; choose one of "
+                             f"{', '.join(f.value for f in ForceSharing)}") from None
+        self.stability                       # validates the requirement's numbers
         if not (0 < self.friction <= 2):
             raise ValueError(f"friction coefficient must be in (0, 2], got {self.friction}")
         if self.contact not in CONTACT_MODELS:
@@ -131,13 +152,17 @@ class StaticProblem:
     """
 
     def __init__(self, model: StandingModel, muscles, settings: StaticsSettings = StaticsSettings(),
-                 passive: PassiveJoints = PassiveJoints(), theta_ref=None, channels=None):
+                 passive: PassiveJoints = PassiveJoints(), theta_ref=None, channels=None, support=None):
+        # ``support``: z -> the supports' stiffness (nz x nz, N m/rad; the simulation layer's
+        # posturemap.simulation.stability.support_matrix), part of the body's stiffness; None: no support
         # ``theta_ref``: the joint angles the passive tone (our assumption, off by default) acts about: the
         # simulator's neutral posture; needed only when ``passive`` has a tone
         if passive.tone and theta_ref is None:
             raise ValueError("a passive model with a joint tone needs theta_ref (the neutral joint angles)")
         self.model, self.muscles, self.settings, self.passive = model, muscles, settings, passive
         self.theta_ref = None if theta_ref is None else np.asarray(theta_ref, dtype=float)
+        self.support = support
+        self.body = BodyStiffness(model, muscles, passive)
         self.nm = len(muscles.names)
         self.nj = len(model.joint_names)
         self.nv = model.model.nv
@@ -228,6 +253,58 @@ class StaticProblem:
         return M, H, h, A, lo, hi
 
     def solve(self, z) -> dict:
+        """Force sharing at posture ``z`` (:meth:`solve_unconstrained`), then -- with ``force_sharing =
+        "stability_aware"``, the default -- the least stress that also keeps the body's stiffness above the
+        requirement's margin (:func:`posturemap.muscles.stable_statics.solve_stable`), with the same lower-limb
+        reserve bound.  Every result carries ``stiffness`` (:class:`StabilityReport` as a dict)."""
+        z = np.asarray(z, dtype=float)
+        out = self.solve_unconstrained(z)
+        x0 = out["_x"]
+        if not out["solved"]:
+            out.pop("_x")
+            return out
+        s = self.settings
+        M = self._matrices(z)
+        support = None if self.support is None else self.support(z)
+        stiff = StiffnessOfSolution(self.body.terms(z, support), self, M)
+        req = s.stability
+        x, info = x0, {"iterations": 0, "shortfall": 0.0}
+        if s.force_sharing == ForceSharing.STABILITY_AWARE.value:
+            x1, info = solve_stable(self, z, out, x0, out["reserve_bound_Nm"], stiff, req)
+            if x1 is not None:
+                t0 = time.perf_counter()
+                new = self._report(z, self._T @ x1, "solved", M, info.get("time", 0.0), x=x1)
+                new["solver"] = f"osqp (stability cutting planes, {info['n_cuts']} cuts)"
+                new.update({k: out[k] for k in ("reserve_bound_Nm", "least_largest_reserve_Nm", "penalty_solution")
+                            if k in out})
+                new["unconstrained_solution"] = {"activations": out["activations"],
+                                                 "stress_norm_Pa": out["stress_norm_Pa"],
+                                                 "max_reserve_Nm": out["max_reserve_Nm"],
+                                                 "min_eigenvalue_Nm_per_rad": float(stiff.eig(x0)[0][0])}
+                new["time"] += out["time"] + time.perf_counter() - t0
+                out, x = new, x1
+        out.pop("_x", None)
+        xc = np.asarray(x, float).copy()
+        xc[:self.na] = np.clip(xc[:self.na], 0.0, 1.0)       # the reported (clipped) activations' stiffness
+        w, V = stiff.eig(xc)
+        mode = stiff.terms.basis[self.nv - self.nj:] @ V[:, 0]
+        mode = mode * np.sign(mode[int(np.argmax(np.abs(mode)))])
+        reserves = [out["reserves_Nm"][j] for j in self.model.joint_names]
+        trunk = max(abs(out["reserves_Nm"][j]) for j in UPPER_LIMB_CARRIED if j in out["reserves_Nm"])
+        report = StabilityReport(
+            min_eigenvalue_Nm_per_rad=float(w[0]), mode={j: float(v) for j, v in zip(self.model.joint_names, mode)},
+            margin_Nm_per_rad=req.margin, meets_margin=bool(w[0] >= req.margin - 0.01),
+            shortfall_Nm_per_rad=float(max(req.margin - w[0], 0.0)), iterations=int(info["iterations"]),
+            reserve_deflection_bound_deg=reserve_deflection_bound(stiff.terms, reserves, float(w[0])),
+            eigenvalues_Nm_per_rad=tuple(float(v) for v in w),
+            trunk_held_by="muscles" if trunk <= s.reserve_threshold else f"arms ({trunk:.2f} N m)")
+        out.pop("_x", None)
+        out["stiffness"] = report.to_dict()
+        out["stable"] = bool(w[0] > 0)
+        out["meets_stability_margin"] = report.meets_margin
+        return out
+
+    def solve_unconstrained(self, z) -> dict:
         """Force sharing at posture ``z``.  With ``lower_limb_reserves = "least_largest"`` (the default), a
         posture where the penalty leaves a lower-limb reserve above the threshold is solved again with every
         lower-limb reserve bounded by b = max(threshold - margin, t* + margin), t* the least largest reserve any
@@ -269,7 +346,7 @@ class StaticProblem:
         if status != "solved":
             # ADMM can stall at 1e-9 near active bounds; the same problem by IPOPT (Eq. 4's square root),
             # reported as such -- never a silent substitute
-            ref = solve_statics_ipopt(self, z, reserve_bound)
+            ref = solve_statics_ipopt(self, z, reserve_bound, keep_unknowns=True)
             ref["solver"] = f"ipopt (osqp: {status})"
             if ref["solved"]:
                 return ref
@@ -348,12 +425,12 @@ class StaticProblem:
             "passive_moments_Nm": dict(zip(self.model.joint_names, M["tau_passive"].tolist())),
             "max_reserve_Nm": float(np.max(np.abs(reserves))), "needs_reserve": needs,
             "holdable": bool(solved and not needs), "holdable_lower_limb": bool(solved and not lower_limb),
-            "channel_activations": channel, "equilibrium_residual": residual,
+            "channel_activations": channel, "equilibrium_residual": residual, "_x": x,
             "contact_violation": G_viol, "activations_at_bounds": at_bounds, "time": elapsed,
         }
 
 
-def solve_statics_ipopt(problem: StaticProblem, z, reserve_bound=None) -> dict:
+def solve_statics_ipopt(problem: StaticProblem, z, reserve_bound=None, keep_unknowns: bool = False) -> dict:
     """The same problem solved with IPOPT on the square root of the objective (Eq. 4), as a check
     (``reserve_bound``: the lower-limb reserves bounded, as :meth:`StaticProblem.solve` may ask)."""
     M, H, h, A, lo, hi = problem._qp(z, reserve_bound)
@@ -373,4 +450,7 @@ def solve_statics_ipopt(problem: StaticProblem, z, reserve_bound=None) -> dict:
     t0 = time.perf_counter()
     sol = solver(x0=y0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     xs = np.array(sol["x"]).ravel()
-    return problem._report(z, problem._T @ xs, solver.stats()["return_status"], M, time.perf_counter() - t0, x=xs)
+    out = problem._report(z, problem._T @ xs, solver.stats()["return_status"], M, time.perf_counter() - t0, x=xs)
+    if not keep_unknowns:          # the solver's unknowns, which StaticProblem.solve needs
+        out.pop("_x")
+    return out

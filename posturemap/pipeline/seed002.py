@@ -24,7 +24,7 @@ from .folders import subject_source
 def protocol_key(spec: ProtocolSpec, gains: UpperLimbGains) -> str:
     """The protocol stage's cache key: the spec (map files by content) and the gains."""
     files = [Path(p) for p in (spec.joint_map_path, spec.activation_map_path) if p]
-    return input_hash(SUMMARY_SCHEMA, 3, spec.identity(), [f.read_text() for f in files], gains.to_dict())
+    return input_hash(SUMMARY_SCHEMA, 4, spec.identity(), [f.read_text() for f in files], gains.to_dict())
 
 
 def protocol_companions(subject_dir: Path) -> list[Path]:
@@ -53,7 +53,14 @@ def run_protocol_stage(subject_dir: Path, gains: UpperLimbGains | None = None, *
                "diagonal": spec.diagonal, "timing": dataclasses.asdict(spec.timing),
                "config": spec.config.to_dict(), "metrics": metrics, **summarise(metrics),
                "wall_time_s": time.perf_counter() - t0,
-               "effort_definition": "sum over both shoulders of |3-D shoulder force|, mean over 0.25-30 s"}
+               "effort_definition": "sum over both shoulders of |3-D shoulder force|, mean over 0.25-30 s",
+               "stability": {c: {t: {k: m.get(k) for k in ("max_knee_flexion_deg", "max_joint_drift_first_5s_deg",
+                                                         "drift_joint")} for t, m in d.items()}
+                             for c, d in metrics.items()},
+               "stability_definition": "max_knee_flexion_deg: the largest knee flexion of either knee over the run; "
+                                       "max_joint_drift_first_5s_deg: the largest distance of any joint from the "
+                                       "joint-angle map's posture at the commanded CoM during 0-5 s "
+                                       "(posturemap.simulation.protocol.posture_stability)"}
     write_summary(path, summary)
     rows = [[r["reference"], r["other"], r["target"], r["reference_effort_N"], r["other_effort_N"],
              r["percent_difference"]] for r in summary["percent_differences"]]

@@ -11,6 +11,8 @@ sensitivity run.  The elements of the seed-002 body (:data:`ELEMENTS`):
   varied by factors 0.5, 1, 2 through the hand stiffness k_hand = 250, 500, 1000 N/m (the published range;
   the lever arm d is our assumption and stays);
 * the contact rows of the statics (the soles' wrench cone, or posturemap <= 0.2's unsourced free-moment bound);
+* the stability requirement of the force sharing (:mod:`posturemap.muscles.stable_statics`, our design
+  requirement): its tolerance delta = 1, 2, 5 deg and its disturbance d = 0, 3.98 (seed 000's reach), 10 N m;
 * the share of a co-activated muscle in its channel (lateral gastrocnemius and peroneus longus with the medial
   gastrocnemius channel, peroneus tertius with tibialis anterior; Gartman et al. 2008 give no share): 0.5, 1.0,
   through a variant subject file (:func:`variant_channels`).  A subject without co-activated muscles skips it.
@@ -50,6 +52,7 @@ from ..infra.artifacts import input_hash, read_verified_json, shipped_file, to_j
 from ..infra.executors import make_executor
 from ..infra.stage_cache import reusable, write_summary
 from ..model.standing import human_model, human_model_hash
+from ..muscles.stable_statics import REACH_DISTURBANCE_NM
 from ..muscles.statics import StaticsSettings
 from ..posture.grid import load_grid
 from ..posture.polymap import load_map
@@ -103,6 +106,14 @@ ELEMENTS = (
             "legacy: our old assumption",
             "surface: Caron, Pham & Nakamura 2015 (the default); legacy: posturemap <= 0.2's free moment within "
             "mu (half_width / 3) f_z, a radius no source gave"),
+    Element("stability_tolerance_deg", "the stability requirement's tolerance delta (margin m = (r + d) / delta)", "deg",
+            (1.0, 2.0, 5.0), "our design requirement",
+            "posturemap.muscles.stable_statics: the moments left to the arms (r = 1 N m) and the disturbance d move "
+            "the posture by at most delta; 2 deg is issue 29's expectation of the stimulated body"),
+    Element("stability_disturbance_Nm", "the stability requirement's disturbance d", "N m",
+            (0.0, REACH_DISTURBANCE_NM, 10.0), "seed 000's reaching load (3.98 N m) and a range about it",
+            "0: the arms' reserve alone; 3.98 N m: seed 000's 1-kg jar at the 16-in reach (Methods B); 10 N m: a "
+            "heavier or farther load"),
     Element("coactivation_share", "share of a co-activated muscle in its channel (LG, PL with MG; PT with TA)", "-",
             (0.0, 0.5, 1.0), "our assumption",
             "Gartman et al. 2008 name the co-activations, not how fully the channel recruits the second muscle; "
@@ -209,7 +220,12 @@ def _statics_counts(statics: dict) -> dict:
     return {"n_postures": statics["summary"]["n_postures"], "n_holdable_strict": r["n_holdable_strict"],
             "n_holdable_lower_limb": r["n_holdable_lower_limb"], "strength_scale": statics["strength_scale"],
             "passive_scale": statics["passive"]["settings"]["scale"],
-            "contact": statics["settings"].get("contact", "legacy")}
+            "contact": statics["settings"].get("contact", "legacy"),
+            # the stiffness of the statics (posturemap.muscles.stable_statics): the requirement's margin and how
+            # many postures meet it (stable), also held with every reserve <= the threshold (holdable and stable)
+            **{k: statics["summary"].get(k) for k in ("force_sharing", "stability_requirement", "n_stable",
+                                                      "n_positive_stiffness", "n_holdable_stable",
+                                                      "neutral_min_eigenvalue_Nm_per_rad")}}
 
 
 class _Inputs:
@@ -238,7 +254,9 @@ class _Inputs:
                          "ankle_ligaments": self.spec.config.passive.ankle_ligaments,
                          "joint_damping": self.spec.config.passive.damping,
                          "walker_hand_stiffness": self.spec.config.walker.hand_stiffness,
-                         "contact": self.settings.contact, "coactivation_share": coactivation_share(self.source)}
+                         "contact": self.settings.contact, "coactivation_share": coactivation_share(self.source),
+                         "stability_tolerance_deg": self.settings.stability_tolerance_deg,
+                         "stability_disturbance_Nm": self.settings.stability_disturbance_Nm}
 
     def key(self, gains: UpperLimbGains, elements) -> str:
         files = [self.spec.joint_map_path, self.spec.activation_map_path, self.dir / "statics.json"]
@@ -267,6 +285,8 @@ class _Inputs:
             passive = dataclasses.replace(passive, ankle_ligaments=str(value))
         elif element == "contact":
             settings = dataclasses.replace(settings, contact=str(value))
+        elif element in ("stability_tolerance_deg", "stability_disturbance_Nm"):
+            settings = dataclasses.replace(settings, **{element: float(value)})
         else:
             raise ValueError(f"unknown sensitivity element {element!r}")
         statics = run_activation_stage(self.grid, human_model(subject), folder, self.degree, settings, passive,

@@ -14,6 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 import contextlib
 import dataclasses
+import functools
 import logging
 import time
 
@@ -41,6 +42,8 @@ from .folders import locked, stage_dir, subject_dir, subject_source
 from ..simulation.gain_search import GainSearchSettings
 from .seed002 import run_gain_search_stage, run_protocol_stage
 from ..simulation.protocol import spec_from_artifacts
+from ..simulation.simulator import SimulationConfig
+from ..simulation.stability import support_matrix
 from ..simulation.upper_limb import UpperLimbGains
 from ..stimulation import Stimulator, table_for_subject
 from ..stimulation.channels import ChannelTable
@@ -73,7 +76,12 @@ class PostureStageConfig:
                    statics=StaticsSettings(friction=s["friction"], reserve_weight=s["reserve_weight"],
                                            reserve_threshold=s["reserve_threshold"],
                                            contact=s.get("contact", "surface"),
-                                           lower_limb_reserves=s.get("lower_limb_reserves", "least_largest")))
+                                           lower_limb_reserves=s.get("lower_limb_reserves", "least_largest"),
+                                           force_sharing=s.get("force_sharing", StaticsSettings.force_sharing),
+                                           stability_tolerance_deg=s.get("stability_tolerance_deg",
+                                                                         StaticsSettings.stability_tolerance_deg),
+                                           stability_disturbance_Nm=s.get("stability_disturbance_Nm",
+                                                                          StaticsSettings.stability_disturbance_Nm)))
 
 
 def run_model_stage(spec: ModelSpec, out: Path):
@@ -320,6 +328,11 @@ def _export_accel(seed000_dir: Path, subject: str) -> list[Path]:
                                                                           stimulator=Stimulator(table))]
 
 
+def _support(model, gains, walker, z):
+    """The supports' stiffness at posture z (the statics' ``support``; a module function so it pickles)."""
+    return support_matrix(model, z, gains, walker)[0]
+
+
 def run_activation_stage(grid: dict, model: StandingModel, out: Path, degree: int = 3,
                          settings: StaticsSettings = StaticsSettings(), passive: PassiveJoints = PassiveJoints(),
                          fit: str = "neutral_anchored") -> dict:
@@ -329,32 +342,56 @@ def run_activation_stage(grid: dict, model: StandingModel, out: Path, degree: in
     map holds the simulated body (``tests/test_one_body.py``)."""
     muscles = seed002_muscles(model)
     coupling = seed002_coupling(model)        # the channels: co-activated muscles share one activation
+    # the supports in the body's stiffness: the arms' springs with seed 002's published gains (its Table: the gain
+    # search comes after the statics and depends on them) and the simulator's walker
+    gains, walker = UpperLimbGains.paper(), SimulationConfig().walker
+    support = functools.partial(_support, model, gains, walker)
     key = input_hash(grid["key"], model.model_hash, muscles.identity(), float(muscles.strength_scale),
                      coupling.channels if coupling is not None else None,
                      {k: getattr(settings, k) for k in settings.__dataclass_fields__}, degree,
-                     dataclasses.asdict(passive), fit, "mirror-averaged map")
+                     dataclasses.asdict(passive), fit, "mirror-averaged map", gains.to_dict(),
+                     None if walker is None else walker.to_dict(), "stiffness model 1")
     path = Path(out) / "statics.json"
     old = reusable(path, key, [Path(out) / "activation_map.json"])
     if old is not None:
         return old
-    statics = run_statics(grid, model, muscles, settings, passive, channels=coupling)
+    statics = run_statics(grid, model, muscles, settings, passive, channels=coupling, support=support)
     statics["key"] = key
+    statics["supports_in_stiffness"] = {"upper_limb_gains": gains.to_dict(), "gains_source": "seed 002 Table (paper)",
+                                        "walker": None if walker is None else walker.to_dict()}
+    # the comparison rows run the unconstrained force sharing (seed 002's Eq. 4-5 alone): the stability-aware
+    # default against it, and the contact and reserve rows against it
+    plain = dataclasses.replace(settings, force_sharing="unconstrained")
+    if settings.force_sharing != "unconstrained":
+        un = run_statics(grid, model, muscles, plain, passive, channels=coupling, support=support)
+        statics["force_sharing_comparison"] = {"unconstrained": {
+            **{k: un["summary"][k] for k in ("n_holdable", "n_stable", "n_positive_stiffness", "n_holdable_stable",
+                                             "n_holdable_positive_stiffness", "neutral_min_eigenvalue_Nm_per_rad",
+                                             "neutral_mode", "min_eigenvalue_range_Nm_per_rad")},
+            "n_holdable_strict": un["summary"]["reserves"]["n_holdable_strict"],
+            "n_holdable_lower_limb": un["summary"]["reserves"]["n_holdable_lower_limb"],
+            "neutral_activations": un["neutral"]["activations"],
+            "points": [{"index": p["index"], "com_target": p["com_target"], "activations": p["activations"],
+                        "stiffness": p.get("stiffness"), "holdable": p["holdable"]} for p in un["points"]]}}
     if settings.contact != "legacy":   # side by side: the contact model it replaced (posturemap.model.contact)
-        old_contact = run_statics(grid, model, muscles, dataclasses.replace(settings, contact="legacy"), passive,
-                                  channels=coupling)["summary"]
-        statics["contact_comparison"] = {"legacy": {"n_holdable_strict": old_contact["reserves"]["n_holdable_strict"],
+        old_contact = run_statics(grid, model, muscles, dataclasses.replace(plain, contact="legacy"), passive,
+                                  channels=coupling, support=support)["summary"]
+        statics["contact_comparison"] = {"force_sharing": "unconstrained", "legacy": {"n_holdable_strict": old_contact["reserves"]["n_holdable_strict"],
                                                     "n_holdable_lower_limb": old_contact["reserves"]["n_holdable_lower_limb"],
                                                     "reserves": old_contact["reserves"]}}
     if settings.lower_limb_reserves != "penalty":   # side by side: the reserves as a penalty only (posturemap <= 0.3)
-        pen = run_statics(grid, model, muscles, dataclasses.replace(settings, lower_limb_reserves="penalty"), passive,
-                          channels=coupling)["summary"]["reserves"]
-        statics["reserves_comparison"] = {"penalty": {k: pen[k] for k in ("n_holdable_strict", "n_holdable_lower_limb")}}
+        pen = run_statics(grid, model, muscles, dataclasses.replace(plain, lower_limb_reserves="penalty"), passive,
+                          channels=coupling, support=support)["summary"]["reserves"]
+        statics["reserves_comparison"] = {"penalty": {k: pen[k] for k in ("n_holdable_strict", "n_holdable_lower_limb")},
+                                          "force_sharing": "unconstrained"}
     pmap = fit_activation_map(statics, degree, fit)
     save_map(pmap, Path(out) / "activation_map.json")
     save_map_csv(pmap, Path(out) / "activation_map.csv")
     rows = [[p["com_target"][0], p["com_target"][1], p["solved"], p["holdable"], p["max_reserve_Nm"],
-             p["equilibrium_residual"]] + [p["activations"][n] for n in muscles.names] for p in statics["points"]]
+             p["equilibrium_residual"], p.get("stiffness", {}).get("min_eigenvalue_Nm_per_rad")]
+            + [p["activations"][n] for n in muscles.names] for p in statics["points"]]
     atomic_write_csv(Path(out) / "statics.csv", ["com_x_m", "com_y_m", "solved", "holdable", "max_reserve_Nm",
-                                                 "equilibrium_residual"] + list(muscles.names), rows)
+                                                 "equilibrium_residual", "min_eigenvalue_Nm_per_rad"]
+                     + list(muscles.names), rows)
     write_summary(path, statics)
     return statics

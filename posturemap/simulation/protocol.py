@@ -323,6 +323,26 @@ class ProtocolContext:
         return sim.run(self.controller(condition), cmd, label=f"{condition}/{target}")
 
 
+def posture_stability(result: SimulationResult, joint_map, joint_names, first: float = 5.0) -> dict:
+    """Whether a run stands where its controller was designed to stand (issue 29 item 3): the largest knee flexion
+    over the run (deg, either knee) and the largest distance of any joint from the joint-angle map's posture at
+    the commanded CoM over 0 to ``first`` s (deg; the map's CoM clipped to its domain, as the shoulder command's)."""
+    names = list(joint_map.output_names)
+    idx = [names.index(n) for n in joint_names]
+    nb = result.z.shape[1] - len(joint_names)
+    d = joint_map.domain
+    sel = result.t <= first + 1e-9
+    ref = np.array([np.asarray(joint_map.evaluate(float(np.clip(c[0], d["x_min"], d["x_max"])),
+                                                  float(np.clip(c[1], d["y_min"], d["y_max"]))))[idx]
+                    for c in result.com_command[sel]])
+    dev = np.abs(result.z[sel, nb:] - ref)
+    knees = [nb + i for i, n in enumerate(joint_names) if n.startswith("knee_flexion")]
+    worst = np.unravel_index(int(np.argmax(dev)), dev.shape) if dev.size else (0, 0)
+    return {"max_knee_flexion_deg": float(np.degrees(result.z[:, knees].max())),
+            "max_joint_drift_first_5s_deg": float(np.degrees(dev.max())) if dev.size else float("nan"),
+            "drift_joint": joint_names[worst[1]] if dev.size else None}
+
+
 def run_one(spec: ProtocolSpec, condition: str, target: str, gains_vector, out_path: str | None = None) -> dict:
     """Worker entry point: one run; returns its metrics (and writes the result when ``out_path`` is given)."""
     ctx = ProtocolContext.get(spec)
@@ -334,7 +354,7 @@ def run_one(spec: ProtocolSpec, condition: str, target: str, gains_vector, out_p
     if not m["failed"]:
         m.update({f"tracking_{k}": v for k, v in tracking_error(res, res.meta["config"]["effort_window"]).items()})
         m["steady_effort_start_N"] = steady_effort(res, 2.0, 5.0)
-    m.update({"condition": condition, "target": target})
+    m.update({"condition": condition, "target": target, **posture_stability(res, ctx.joint_map, ctx.model.joint_names)})
     return m
 
 

@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from posturemap.muscles.activation_map import (baseline_activations, fit_activation_map, mirror_average, mirror_name,
+from posturemap.muscles.activation_map import (fit_activation_map, mirror_average, mirror_name,
                                                run_statics, seed002_coupling, seed002_muscles)
 from posturemap.muscles.hill import SEED002_STIMULATED
+from posturemap.muscles.statics import StaticsSettings
 from posturemap.pipeline.stages import run_activation_stage
 from posturemap.control.base import BaselineStimulation, NoStimulation, Observation, PostureFollower
 from posturemap.posture.grid import GridSettings, GridSpec, ModelSpec, run_grid
@@ -52,7 +53,7 @@ def test_rerun_reuses_the_statics(stage):
 def test_controllers_share_one_interface(stage, human_neutral):
     grid, model, out, statics = stage
     muscles = seed002_muscles(model)
-    base = baseline_activations(model, muscles, grid["neutral"]["z"])
+    base = statics["neutral"]          # the baseline pattern the pipeline reads (spec_from_artifacts)
     names = muscles.names
     ctrls = [NoStimulation(names), BaselineStimulation(names, [base["activations"][n] for n in names]),
              PostureFollower(fit_activation_map(statics), names)]
@@ -82,7 +83,7 @@ def test_seed002_set_is_what_the_channels_drive(human):
 def test_statics_with_channels_report_reserves_per_joint(stage):
     grid, model, out, _ = stage
     muscles, coupling = seed002_muscles(model), seed002_coupling(model)
-    st = run_statics(grid, model, muscles, channels=coupling)
+    st = run_statics(grid, model, muscles, StaticsSettings(force_sharing="unconstrained"), channels=coupling)
     assert st["channels"]["RMG"] == {"medgas_r": 1.0, "latgas_r": 1.0, "perlong_r": 1.0}
     rs = st["summary"]["reserves"]
     assert set(rs["carried_by_upper_limbs"]) == {"trunk_flexion", "trunk_bending"}
@@ -145,3 +146,21 @@ def test_the_fitted_map_of_a_mirror_symmetric_grid_is_mirror_symmetric(stage):
                                pmap.evaluate(xs, ys, extrapolate=True)[:, perm], atol=1e-12)
     plain = fit_activation_map(statics, 3, mirror=False)
     assert plain.metadata["mirror_average"] == {"used": False, "why": "mirror=False"}
+
+
+def test_the_stage_statics_are_stability_aware_with_the_unconstrained_beside(stage):
+    """statics.json (issue 29 item 2): each point's stiffness, the counts, and the unconstrained comparison row; the
+    stability-aware activations are never less stiff than the unconstrained ones."""
+    _, model, _, statics = stage
+    s = statics["summary"]
+    assert s["force_sharing"] == "stability_aware" and s["stability_requirement"]["margin_Nm_per_rad"] > 100
+    for p in statics["points"] + [statics["neutral"]]:
+        st = p["stiffness"]
+        assert set(st["mode"]) == set(model.joint_names) and np.isfinite(st["min_eigenvalue_Nm_per_rad"])
+    assert s["n_holdable_stable"] == sum(p["meets_stability_margin"] and p["holdable"] for p in statics["points"])
+    assert s["neutral_min_eigenvalue_Nm_per_rad"] == statics["neutral"]["stiffness"]["min_eigenvalue_Nm_per_rad"]
+    un = statics["force_sharing_comparison"]["unconstrained"]
+    assert s["neutral_min_eigenvalue_Nm_per_rad"] >= un["neutral_min_eigenvalue_Nm_per_rad"] - 0.01
+    plain = {p["index"]: p for p in un["points"]}
+    for p in statics["points"]:
+        assert p["stiffness"]["min_eigenvalue_Nm_per_rad"] >= plain[p["index"]]["stiffness"]["min_eigenvalue_Nm_per_rad"] - 0.01

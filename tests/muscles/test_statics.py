@@ -7,6 +7,8 @@ import pytest
 from posturemap.muscles.hill import SEED002_MUSCLES, MuscleSet
 from posturemap.muscles.statics import StaticProblem, StaticsSettings, solve_statics_ipopt
 
+PLAIN = StaticsSettings(force_sharing="unconstrained")    # seed 002's Eq. 4-5 (tests/muscles/test_stable_statics.py: the rest)
+
 
 @pytest.fixture(scope="module")
 def muscles(human):
@@ -15,7 +17,7 @@ def muscles(human):
 
 @pytest.fixture(scope="module")
 def problem(human, muscles):
-    return StaticProblem(human, muscles)
+    return StaticProblem(human, muscles, PLAIN)
 
 
 @pytest.fixture(scope="module")
@@ -91,7 +93,7 @@ def test_posture_beyond_the_toes_is_not_hidden(human, problem, human_neutral, hu
 
 
 def test_reserves_flag_what_the_muscles_cannot_hold(human, muscles, postures):
-    weak = StaticProblem(human, MuscleSet(human, strength_scale=0.05, names=SEED002_MUSCLES))
+    weak = StaticProblem(human, MuscleSet(human, strength_scale=0.05, names=SEED002_MUSCLES), PLAIN)
     res = weak.solve(postures[3])
     assert res["solved"] and not res["holdable"] and res["needs_reserve"]
     assert res["activations_at_bounds"]
@@ -109,7 +111,7 @@ def channel_setup(human):
     from posturemap.muscles.activation_map import seed002_coupling, seed002_muscles
     muscles = seed002_muscles(human)
     coupling = seed002_coupling(human)
-    return muscles, coupling, StaticProblem(human, muscles, channels=coupling)
+    return muscles, coupling, StaticProblem(human, muscles, PLAIN, channels=coupling)
 
 
 def test_coactivated_muscles_move_with_their_channel(human, channel_setup, postures):
@@ -132,7 +134,7 @@ def test_coactivated_muscles_move_with_their_channel(human, channel_setup, postu
 
 def test_coupling_cannot_beat_independent_muscles(human, channel_setup, postures):
     muscles, coupling, problem = channel_setup
-    free = StaticProblem(human, muscles)
+    free = StaticProblem(human, muscles, PLAIN)
     w = problem.settings.reserve_weight
 
     def cost(r):      # the QP objective without its tiny wrench term: stress (MPa)^2 + reserve penalty
@@ -147,7 +149,7 @@ def test_coupling_cannot_beat_independent_muscles(human, channel_setup, postures
 def test_one_channel_per_muscle_is_the_free_problem(human, muscles, problem, postures):
     from posturemap.muscles.activation_map import ChannelCoupling
     own = ChannelCoupling(tuple((f"C{n}", ((n, 1.0),)) for n in muscles.names))
-    res, ref = StaticProblem(human, muscles, channels=own).solve(postures[1]), problem.solve(postures[1])
+    res, ref = StaticProblem(human, muscles, PLAIN, channels=own).solve(postures[1]), problem.solve(postures[1])
     for n in muscles.names:
         assert res["activations"][n] == pytest.approx(ref["activations"][n], abs=1e-6)
 
@@ -157,7 +159,7 @@ def test_shares_above_one_are_capped(human, muscles, postures):
     # two channels on medgas_r: 0.8 + 0.8 > 1, so S c <= 1 must bind the sum
     chans = [(f"C{n}", ((n, 1.0),)) for n in muscles.names if n != "medgas_r"]
     chans += [("A", (("medgas_r", 0.8),)), ("B", (("medgas_r", 0.8),))]
-    p = StaticProblem(human, muscles, channels=ChannelCoupling(tuple(chans)))
+    p = StaticProblem(human, muscles, PLAIN, channels=ChannelCoupling(tuple(chans)))
     res = p.solve(postures[3])
     assert res["solved"]
     c = res["channel_activations"]
@@ -168,7 +170,7 @@ def test_shares_above_one_are_capped(human, muscles, postures):
 def test_channels_driving_none_of_the_muscles_are_refused(human, muscles):
     from posturemap.muscles.activation_map import ChannelCoupling
     with pytest.raises(ValueError, match="no channel"):
-        StaticProblem(human, muscles, channels=ChannelCoupling((("X", (("soleus_r", 1.0),)),)))
+        StaticProblem(human, muscles, PLAIN, channels=ChannelCoupling((("X", (("soleus_r", 1.0),)),)))
 
 
 def test_the_least_largest_reserve_bounds_what_any_activation_needs(human, muscles, postures):
@@ -177,18 +179,18 @@ def test_the_least_largest_reserve_bounds_what_any_activation_needs(human, muscl
     from posturemap.muscles.statics import UPPER_LIMB_CARRIED
     legs = [j for j in human.joint_names if j not in UPPER_LIMB_CARRIED]
     for strength, z in ((0.3, postures[0]), (0.05, postures[3])):
-        pb = StaticProblem(human, MuscleSet(human, strength_scale=strength, names=SEED002_MUSCLES))
+        pb = StaticProblem(human, MuscleSet(human, strength_scale=strength, names=SEED002_MUSCLES), PLAIN)
         qp, lp = pb.solve(z), pb.least_largest_reserve(z)
         assert lp["solved"] and lp["joints"] == legs
         qp_largest = max(abs(qp["reserves_Nm"][j]) for j in legs)
         assert lp["bound_Nm"] <= qp_largest + 1e-6
         assert max(abs(v) for v in lp["reserves_Nm"].values()) <= lp["bound_Nm"] + 1e-6
     assert pb.least_largest_reserve(z)["bound_Nm"] > pb.settings.reserve_threshold      # strength 0.05, far forward
-    held = StaticProblem(human, MuscleSet(human, strength_scale=0.5, names=SEED002_MUSCLES)).least_largest_reserve(
+    held = StaticProblem(human, MuscleSet(human, strength_scale=0.5, names=SEED002_MUSCLES), PLAIN).least_largest_reserve(
         postures[0])                                   # neutral: at 0.3 the 16 muscles leave 0.5 N m at every leg joint
     assert held["holdable"] and held["bound_Nm"] < 1e-6
     with pytest.raises(ValueError, match="unknown"):
-        StaticProblem(human, muscles).least_largest_reserve(postures[0], joints=["elbow"])
+        StaticProblem(human, muscles, PLAIN).least_largest_reserve(postures[0], joints=["elbow"])
 
 
 def test_eq5_as_constraints_only_where_the_penalty_leaves_a_leg_reserve(human, muscles, postures):
@@ -196,8 +198,8 @@ def test_eq5_as_constraints_only_where_the_penalty_leaves_a_leg_reserve(human, m
     elsewhere every lower-limb reserve is within max(threshold - margin, t* + margin), t* the LP's bound."""
     from posturemap.muscles.statics import RESERVE_BOUND_MARGIN, UPPER_LIMB_CARRIED
     legs = [j for j in human.joint_names if j not in UPPER_LIMB_CARRIED]
-    penalty = StaticProblem(human, muscles, StaticsSettings(lower_limb_reserves="penalty"))
-    bounded = StaticProblem(human, muscles)
+    penalty = StaticProblem(human, muscles, StaticsSettings(lower_limb_reserves="penalty", force_sharing="unconstrained"))
+    bounded = StaticProblem(human, muscles, PLAIN)
     seen = set()
     for z in postures:
         p, b = penalty.solve(z), bounded.solve(z)
@@ -225,7 +227,7 @@ def test_eq5_as_constraints_only_where_the_penalty_leaves_a_leg_reserve(human, m
 def test_a_posture_the_penalty_drops_is_held_with_its_reserves_bounded(human, muscles, postures):
     """A penalty too light to keep the legs' reserves small (1e-3 per (N m)^2, the minimum the configuration
     allows) leaves 1.3 N m at neutral, where the muscles can hold the legs (the LP's bound is 0): the bound does."""
-    light = dict(reserve_weight=1e-3)
+    light = dict(reserve_weight=1e-3, force_sharing="unconstrained")
     p = StaticProblem(human, muscles, StaticsSettings(lower_limb_reserves="penalty", **light)).solve(postures[0])
     b = StaticProblem(human, muscles, StaticsSettings(**light)).solve(postures[0])
     assert p["solved"] and not p["holdable_lower_limb"]

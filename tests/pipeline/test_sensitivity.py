@@ -37,10 +37,16 @@ def stage(tmp_path_factory):
 def test_every_variant_changes_one_element_and_is_measured(stage):
     _, out, _, _, _, s = stage
     rows = {r["id"]: r for r in s["variants"]}
-    assert len(rows) == 13 and s["defaults"] == {"strength_scale": 0.5, "passive_scale": 1.0,
+    from posturemap.muscles.stable_statics import REACH_DISTURBANCE_NM
+    assert len(rows) == 17 and s["defaults"] == {"strength_scale": 0.5, "passive_scale": 1.0,
                                                 "ankle_ligaments": "demers2017", "joint_damping": 5.0,
                                                 "walker_hand_stiffness": 500.0, "contact": "surface",
-                                                "coactivation_share": 1.0}
+                                                "coactivation_share": 1.0, "stability_tolerance_deg": 2.0,
+                                                "stability_disturbance_Nm": REACH_DISTURBANCE_NM}
+    for rid in ("stability_tolerance_deg=5", "stability_disturbance_Nm=0"):   # a lower margin: never stiffer
+        st, default = rows[rid]["statics"], rows["default"]["statics"]
+        assert st["stability_requirement"]["margin_Nm_per_rad"] < default["stability_requirement"]["margin_Nm_per_rad"]
+        assert st["n_stable"] >= default["n_stable"]
     for e in s["elements"]:
         assert len(e["rows"]) == (2 if e["name"] in ("contact", "ankle_ligaments") else 3)
         assert e["rows"].count("default") == 1
@@ -176,7 +182,8 @@ def test_variant_subject_is_the_same_body_with_another_strength(tmp_path):
     with pytest.raises(ValueError, match="strength_scale"):
         variant_subject(str(tmp_path / "no_strength.toml"), 0.8, tmp_path / "v")
     assert [e.name for e in ELEMENTS] == ["strength_scale", "passive_scale", "ankle_ligaments", "joint_damping",
-                                          "walker_hand_stiffness", "contact", "coactivation_share"]
+                                          "walker_hand_stiffness", "contact", "stability_tolerance_deg",
+                                          "stability_disturbance_Nm", "coactivation_share"]
 
 
 def test_variant_channels_change_the_co_activated_shares_only(tmp_path):

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from posturemap.muscles.hill import SEED002_MUSCLES, MuscleSet
-from posturemap.muscles.statics import StaticProblem
+from posturemap.muscles.statics import StaticProblem, StaticsSettings
 from posturemap.simulation.simulator import SimulationConfig, Simulator
 
 
@@ -13,7 +13,7 @@ def muscles(human):
 
 @pytest.fixture(scope="session")
 def baseline(human, human_neutral, muscles):
-    sol = StaticProblem(human, muscles).solve(human_neutral.z)
+    sol = StaticProblem(human, muscles, StaticsSettings(force_sharing="unconstrained")).solve(human_neutral.z)
     return np.clip([sol["activations"][n] for n in muscles.names], 0.0, 1.0)
 
 

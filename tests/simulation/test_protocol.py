@@ -11,7 +11,7 @@ from posturemap.simulation.protocol import (CONDITIONS, TARGETS, ProtocolContext
                                  percent_difference, percent_difference_table, run_protocol, spec_from_artifacts,
                                  summarise, target_offset, tracking_error)
 from posturemap.simulation.simulator import SimulationConfig, SimulationResult
-from posturemap.muscles.statics import StaticProblem
+from posturemap.muscles.statics import StaticProblem, StaticsSettings
 from posturemap.simulation.upper_limb import UpperLimbGains, torso_pitch
 
 
@@ -95,7 +95,7 @@ def spec(human, human_neutral, human_solver, tmp_path_factory):
     """Maps fitted on a 3 x 3 patch of CoM targets, saved as files; a 3.5-s protocol with 5-cm shifts."""
     c0 = human_neutral.com[:2]
     muscles = seed002_muscles(human)                      # the muscles the subject's channels drive
-    statics = StaticProblem(human, muscles, channels=seed002_coupling(human))
+    statics = StaticProblem(human, muscles, StaticsSettings(force_sharing="unconstrained"), channels=seed002_coupling(human))
     pts, qs, acts = [], [], []
     for dx in (0.0, 0.04, 0.08):
         for dy in (-0.06, 0.0, 0.06):
