@@ -161,6 +161,6 @@ def test_the_stage_statics_are_stability_aware_with_the_unconstrained_beside(sta
     assert s["neutral_min_eigenvalue_Nm_per_rad"] == statics["neutral"]["stiffness"]["min_eigenvalue_Nm_per_rad"]
     un = statics["force_sharing_comparison"]["unconstrained"]
     assert s["neutral_min_eigenvalue_Nm_per_rad"] >= un["neutral_min_eigenvalue_Nm_per_rad"] - 0.01
-    plain = {p["index"]: p for p in un["points"]}
+    plain = {tuple(p["index"]): p for p in un["points"]}
     for p in statics["points"]:
-        assert p["stiffness"]["min_eigenvalue_Nm_per_rad"] >= plain[p["index"]]["stiffness"]["min_eigenvalue_Nm_per_rad"] - 0.01
+        assert p["stiffness"]["min_eigenvalue_Nm_per_rad"] >= plain[tuple(p["index"])]["stiffness"]["min_eigenvalue_Nm_per_rad"] - 0.01

@@ -178,6 +178,31 @@ def test_protocol_runs_all_conditions_and_summarises(spec, tmp_path):
     np.testing.assert_array_equal(res_ul.activations, 0.0)
 
 
+def test_posture_stability_is_the_drift_from_the_maps_posture(spec, tmp_path):
+    """issue 29 item 3: the largest joint distance from the map's posture at the commanded CoM over 0-5 s, and the
+    largest knee flexion; a run moved 3 deg at one joint reads 3 deg more."""
+    import dataclasses as dc
+    from posturemap.simulation.protocol import ProtocolContext, posture_stability, run_one
+    ctx = ProtocolContext.get(spec)
+    res = ctx.run("baseline", "forward", UpperLimbGains.paper())
+    names = ctx.model.joint_names
+    got = posture_stability(res, ctx.joint_map, names, first=spec.timing.stabilise)
+    nb = res.z.shape[1] - len(names)
+    sel = res.t <= spec.timing.stabilise + 1e-9
+    order = [list(ctx.joint_map.output_names).index(n) for n in names]
+    ref = np.array([np.asarray(ctx.joint_map.evaluate(*c))[order] for c in res.com_command[sel]])
+    assert got["max_joint_drift_first_5s_deg"] == pytest.approx(np.degrees(np.abs(res.z[sel, nb:] - ref).max()))
+    knees = [nb + i for i, n in enumerate(names) if n.startswith("knee")]
+    assert got["max_knee_flexion_deg"] == pytest.approx(np.degrees(res.z[:, knees].max()))
+    z = res.z.copy()
+    z[:, nb + names.index("knee_flexion_r")] += np.radians(3.0)
+    moved = posture_stability(dc.replace(res, z=z), ctx.joint_map, names, first=spec.timing.stabilise)
+    assert moved["max_knee_flexion_deg"] == pytest.approx(got["max_knee_flexion_deg"] + 3.0, abs=1e-9)
+    assert moved["max_joint_drift_first_5s_deg"] >= 3.0 - got["max_joint_drift_first_5s_deg"]
+    m = run_one(spec, "baseline", "forward", UpperLimbGains.paper().as_vector().tolist())
+    assert {"max_knee_flexion_deg", "max_joint_drift_first_5s_deg"} <= set(m)
+
+
 def test_spec_from_artifacts_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="missing"):
         spec_from_artifacts(tmp_path)
