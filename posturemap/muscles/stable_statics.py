@@ -221,7 +221,7 @@ def solve_stable(problem, z, first: dict, x0, reserve_bound, stiffness: Stiffnes
         solver = osqp.OSQP()
         solver.setup(Hs, hs, sp.csc_matrix(Ac), np.concatenate([blo, clo]),
                      np.concatenate([bhi, np.full(len(cuts), np.inf)]), verbose=False, eps_abs=1e-9, eps_rel=1e-9,
-                     max_iter=100000, polishing=True, polish_refine_iter=5)
+                     max_iter=20000, polishing=True, polish_refine_iter=5)
         res = solver.solve(raise_error=False)
         status = str(res.info.status)
         xs = res.x

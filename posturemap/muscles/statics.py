@@ -274,7 +274,8 @@ class StaticProblem:
             if x1 is not None:
                 t0 = time.perf_counter()
                 new = self._report(z, self._T @ x1, "solved", M, info.get("time", 0.0), x=x1)
-                new["solver"] = f"osqp (stability cutting planes, {info['n_cuts']} cuts)"
+                last = "osqp" if info["status"] == "solved" else info["status"]      # an IPOPT fallback says so
+                new["solver"] = f"{last} (stability cutting planes, {info['n_cuts']} cuts, {info['iterations']} QPs)"
                 new.update({k: out[k] for k in ("reserve_bound_Nm", "least_largest_reserve_Nm", "penalty_solution")
                             if k in out})
                 new["unconstrained_solution"] = {"activations": out["activations"],

@@ -15,7 +15,8 @@ from ._common import comparison_path, read_stage, run_as_script
 HEADER = ["element", "value", "source", "holdable_strict", "holdable_lower_limb", "n_postures",
           "unstable_modes_baseline", "unstable_modes_follower", "min_eigenvalue_baseline", "min_eigenvalue_follower",
           "neutral_effort_ul_alone_N", "neutral_effort_baseline_N", "neutral_effort_follower_N",
-          "shift_effort_baseline_N", "shift_effort_follower_N", "falls"]
+          "shift_effort_baseline_N", "shift_effort_follower_N", "falls", "stable_statics", "holdable_stable",
+          "margin_Nm_per_rad"]
 
 
 def _num(v, fmt=".0f"):
@@ -35,7 +36,9 @@ def _cells(e: dict, value, row: dict) -> list:
             stab["posture_follower"]["n_unstable"], stab["baseline"]["min_eigenvalue"],
             stab["posture_follower"]["min_eigenvalue"], neu["ul_alone"]["steady_effort_N"],
             neu["baseline"]["steady_effort_N"], neu["posture_follower"]["steady_effort_N"],
-            sh["baseline"]["mean_effort_N"], sh["posture_follower"]["mean_effort_N"], _falls(row)]
+            sh["baseline"]["mean_effort_N"], sh["posture_follower"]["mean_effort_N"], _falls(row),
+            st.get("n_stable"), st.get("n_holdable_stable"),
+            (st.get("stability_requirement") or {}).get("margin_Nm_per_rad")]
 
 
 def _wins(row: dict) -> str:
@@ -89,11 +92,14 @@ def main(results: Path, subject_dir: Path) -> list[Path]:
              f"{sum(out['timing'].values()):g} s standing at neutral (UL alone / B / F). Shift effort: the mean over "
              f"the five shifts of the mean upper-limb effort (Eq. 15; targets that fell left out). Gains: "
              f"{out['gains_source']}, the same for every row (not re-searched per variant).", "",
-             "| element | value | source | holdable strict / lower limb | unstable B / F | least eig. B / F | "
-             "neutral effort UL / B / F (N) | shift effort B / F (N) | falls |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| element | value | source | holdable strict / lower limb | stable / holdable and stable (margin) | "
+             "unstable B / F | least eig. B / F | neutral effort UL / B / F (N) | shift effort B / F (N) | falls |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for c in table:
-        lines.append(f"| {c[0]} | {value_text(c[1])} | {c[2]} | {c[3]} / {c[4]} of {c[5]} | {c[6]} / {c[7]} | "
+        margin = "" if c[18] is None else f" ({c[18]:.0f} N m/rad)"
+        lines.append(f"| {c[0]} | {value_text(c[1])} | {c[2]} | {c[3]} / {c[4]} of {c[5]} | "
+                     f"{'n/a' if c[16] is None else c[16]} / {'n/a' if c[17] is None else c[17]}{margin} | "
+                     f"{c[6]} / {c[7]} | "
                      f"{c[8]:.1f} / {c[9]:.1f} | {_num(c[10])} / {_num(c[11])} / {_num(c[12])} | "
                      f"{_num(c[13])} / {_num(c[14])} | {c[15]} |")
     walker = rows["default"]["body"]
