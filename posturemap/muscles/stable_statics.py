@@ -56,14 +56,11 @@ SLACK_WEIGHT = 1e3
 RESERVE_SLACK_NM = 0.01         # N m: how far a reserve may exceed its unconstrained value (numerical)
 
 
-class ForceSharing(str, enum.Enum):
+class ForceSharing(enum.StrEnum):
     """How the statics share the load among the muscles: ``stability_aware`` (the default: least stress with the
     stiffness margin) or ``unconstrained`` (seed 002's Eq. 4-5 alone: the comparison row)."""
     STABILITY_AWARE = "stability_aware"
     UNCONSTRAINED = "unconstrained"
-
-    def __str__(self) -> str:
-        return self.value
 
 
 class StabilityError(PosturemapError, RuntimeError):

@@ -67,8 +67,8 @@ from ..config.subject import GRAVITY
 from ..model.contact import CONTACT_MODELS, sole_wrench_cone
 from ..model.standing import StandingModel
 from .passive import PassiveJoints
-from .stable_statics import (ForceSharing, StabilityReport, StabilityRequirement, StiffnessOfSolution,
-                             reserve_deflection_bound, solve_stable)
+from .stable_statics import (ForceSharing, StabilityError, StabilityReport, StabilityRequirement,
+                             StiffnessOfSolution, reserve_deflection_bound, solve_stable)
 from .stiffness import BodyStiffness
 
 
@@ -107,7 +107,7 @@ class StaticsSettings:
     # eigenvalue of the body's stiffness >= the margin of the requirement below (the default), or "unconstrained"
     # (Eq. 4-5 alone, the comparison row).  Requirement: the moments left to the arms (up to reserve_threshold)
     # and the disturbance move the posture by at most the tolerance (StabilityRequirement, its sources)
-    force_sharing: str = ForceSharing.STABILITY_AWARE.value
+    force_sharing: ForceSharing = ForceSharing.STABILITY_AWARE
     stability_tolerance_deg: float = StabilityRequirement.tolerance_deg
     stability_disturbance_Nm: float = StabilityRequirement.disturbance_Nm
 
@@ -118,7 +118,7 @@ class StaticsSettings:
 
     def __post_init__(self):
         try:
-            object.__setattr__(self, "force_sharing", ForceSharing(self.force_sharing).value)
+            object.__setattr__(self, "force_sharing", ForceSharing(self.force_sharing))
         except ValueError:
             raise ValueError(f"unknown force_sharing {self.force_sharing!r}; choose one of "
                              f"{', '.join(f.value for f in ForceSharing)}") from None
@@ -267,39 +267,54 @@ class StaticProblem:
         M = self._matrices(z)
         support = None if self.support is None else self.support(z)
         stiff = StiffnessOfSolution(self.body.terms(z, support), self, M)
-        req = s.stability
-        x, info = x0, {"iterations": 0, "shortfall": 0.0}
-        if s.force_sharing == ForceSharing.STABILITY_AWARE.value:
-            x1, info = solve_stable(self, z, out, x0, out["reserve_bound_Nm"], stiff, req)
-            if x1 is not None:
-                t0 = time.perf_counter()
-                new = self._report(z, self._T @ x1, "solved", M, info.get("time", 0.0), x=x1)
-                last = "osqp" if info["status"] == "solved" else info["status"]      # an IPOPT fallback says so
-                new["solver"] = f"{last} (stability cutting planes, {info['n_cuts']} cuts, {info['iterations']} QPs)"
-                new.update({k: out[k] for k in ("reserve_bound_Nm", "least_largest_reserve_Nm", "penalty_solution")
-                            if k in out})
-                new["unconstrained_solution"] = {"activations": out["activations"],
-                                                 "stress_norm_Pa": out["stress_norm_Pa"],
-                                                 "max_reserve_Nm": out["max_reserve_Nm"],
-                                                 "min_eigenvalue_Nm_per_rad": float(stiff.eig(x0)[0][0])}
-                new["time"] += out["time"] + time.perf_counter() - t0
+        x, info = x0, {"iterations": 0}
+        if s.force_sharing == ForceSharing.STABILITY_AWARE:
+            try:
+                x1, info = solve_stable(self, z, out, x0, out["reserve_bound_Nm"], stiff, s.stability)
+            except StabilityError as exc:       # reported, never silent: the unconstrained solution stands
+                x1, info = None, {"iterations": 0, "failed": str(exc)}
+            new = None if x1 is None else self._stable_report(z, x1, x0, out, info, stiff, M)
+            if new is not None and new["solved"]:
                 out, x = new, x1
+            elif new is not None:
+                info = {"iterations": 0, "failed": f"the stable solution did not check: {new['status']}"}
         out.pop("_x", None)
+        if "failed" in info:
+            out["stability_failure"] = info["failed"]
+        return self._with_stiffness(out, x, stiff, int(info["iterations"]))
+
+    def _stable_report(self, z, x1, x0, first, info, stiff, M) -> dict:
+        """The report of the stability-aware unknowns ``x1``, the unconstrained solution ``first`` beside."""
+        t0 = time.perf_counter()
+        new = self._report(z, self._T @ x1, "solved", M, info.get("time", 0.0), x=x1)
+        last = "osqp" if info["status"] == "solved" else info["status"]      # an IPOPT fallback says so
+        new["solver"] = f"{last} (stability cutting planes, {info['n_cuts']} cuts, {info['iterations']} QPs)"
+        new.update({k: first[k] for k in ("reserve_bound_Nm", "least_largest_reserve_Nm", "penalty_solution")
+                    if k in first})
+        new["unconstrained_solution"] = {"activations": first["activations"], "stress_norm_Pa": first["stress_norm_Pa"],
+                                         "max_reserve_Nm": first["max_reserve_Nm"],
+                                         "min_eigenvalue_Nm_per_rad": float(stiff.eig(x0)[0][0])}
+        new["time"] += first["time"] + time.perf_counter() - t0
+        new.pop("_x", None)
+        return new
+
+    def _with_stiffness(self, out: dict, x, stiff, iterations: int) -> dict:
+        """``out`` with its ``stiffness`` (:class:`StabilityReport`), ``stable`` and ``meets_stability_margin``."""
+        s, req = self.settings, self.settings.stability
         xc = np.asarray(x, float).copy()
         xc[:self.na] = np.clip(xc[:self.na], 0.0, 1.0)       # the reported (clipped) activations' stiffness
         w, V = stiff.eig(xc)
         mode = stiff.terms.basis[self.nv - self.nj:] @ V[:, 0]
         mode = mode * np.sign(mode[int(np.argmax(np.abs(mode)))])
         reserves = [out["reserves_Nm"][j] for j in self.model.joint_names]
-        trunk = max(abs(out["reserves_Nm"][j]) for j in UPPER_LIMB_CARRIED if j in out["reserves_Nm"])
+        trunk = max((abs(out["reserves_Nm"][j]) for j in UPPER_LIMB_CARRIED if j in out["reserves_Nm"]), default=0.0)
         report = StabilityReport(
             min_eigenvalue_Nm_per_rad=float(w[0]), mode={j: float(v) for j, v in zip(self.model.joint_names, mode)},
             margin_Nm_per_rad=req.margin, meets_margin=bool(w[0] >= req.margin - 0.01),
-            shortfall_Nm_per_rad=float(max(req.margin - w[0], 0.0)), iterations=int(info["iterations"]),
+            shortfall_Nm_per_rad=float(max(req.margin - w[0], 0.0)), iterations=iterations,
             reserve_deflection_bound_deg=reserve_deflection_bound(stiff.terms, reserves, float(w[0])),
             eigenvalues_Nm_per_rad=tuple(float(v) for v in w),
             trunk_held_by="muscles" if trunk <= s.reserve_threshold else f"arms ({trunk:.2f} N m)")
-        out.pop("_x", None)
         out["stiffness"] = report.to_dict()
         out["stable"] = bool(w[0] > 0)
         out["meets_stability_margin"] = report.meets_margin

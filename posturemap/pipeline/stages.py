@@ -32,6 +32,7 @@ from ..infra.stage_cache import reusable, write_summary
 from ..model.standing import StandingModel, check_neutral, human_model_hash
 from ..muscles.passive import PassiveJoints
 from ..muscles.activation_map import fit_activation_map, run_statics, seed002_coupling, seed002_muscles
+from ..muscles.stable_statics import ForceSharing
 from ..muscles.statics import StaticsSettings
 from ..posture.grid import GridSettings, GridSpec, ModelSpec, feasible_arrays, run_grid
 from ..posture.joint_map import (JOINT_ANGLE_MAP, between_grid_targets, check_map_postures, degree_comparison,
@@ -361,8 +362,8 @@ def run_activation_stage(grid: dict, model: StandingModel, out: Path, degree: in
                                         "walker": None if walker is None else walker.to_dict()}
     # the comparison rows run the unconstrained force sharing (seed 002's Eq. 4-5 alone): the stability-aware
     # default against it, and the contact and reserve rows against it
-    plain = dataclasses.replace(settings, force_sharing="unconstrained")
-    if settings.force_sharing != "unconstrained":
+    plain = dataclasses.replace(settings, force_sharing=ForceSharing.UNCONSTRAINED)
+    if settings.force_sharing != ForceSharing.UNCONSTRAINED:
         un = run_statics(grid, model, muscles, plain, passive, channels=coupling, support=support)
         statics["force_sharing_comparison"] = {"unconstrained": {
             **{k: un["summary"][k] for k in ("n_holdable", "n_stable", "n_positive_stiffness", "n_holdable_stable",
