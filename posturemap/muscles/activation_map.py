@@ -174,6 +174,7 @@ def stability_summary(points, neutral: dict, settings: StaticsSettings) -> dict:
             "n_positive_stiffness": sum(p["stable"] for p in solved),
             "n_holdable_stable": sum(p["meets_stability_margin"] and p["holdable"] for p in solved),
             "n_holdable_positive_stiffness": sum(p["stable"] and p["holdable"] for p in solved),
+            "n_trunk_held_by_muscles": sum(p["stiffness"]["trunk_held_by"] == "muscles" for p in solved),
             "min_eigenvalue_range_Nm_per_rad": [min(lam, default=np.nan), max(lam, default=np.nan)],
             "neutral_min_eigenvalue_Nm_per_rad": neutral.get("stiffness", {}).get("min_eigenvalue_Nm_per_rad"),
             "neutral_mode": neutral.get("stiffness", {}).get("mode")}

@@ -117,7 +117,7 @@ def test_the_default_body_reuses_the_current_protocol_stage(stage):
     # neutral runs for all; shifts for all but the default: the left side and one right-side check run, and
     # the other right-side runs where the check disagreed
     failed = sum(not r["mirror"]["passed"] for r in s["variants"] if r["id"] != "default")
-    assert s["n_runs"] == 13 * 3 + 12 * (2 * 3 + 1) + 3 * failed
+    assert s["n_runs"] == 17 * 3 + 16 * (2 * 3 + 1) + 3 * failed
 
 
 def test_right_side_shifts_are_the_checked_mirror_images(stage):
