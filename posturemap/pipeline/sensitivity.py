@@ -19,7 +19,7 @@ sensitivity run.  The elements of the seed-002 body (:data:`ELEMENTS`):
 
 Every variant changes one value and keeps the others at the subject's (the default body, whose artifacts
 the earlier stages wrote).  Per variant: the statics over the grid stage's postures (holdable postures,
-strict and by the lower limbs; the walker does not enter the statics, so its variants reuse the
+strict and by the lower limbs; the statics are designed with the nominal walker, so its variants reuse the
 default's), the standing body at neutral (:func:`~posturemap.simulation.stability.stance_stability`
 with the muscles' stiffness under the baseline pattern and under the posture follower, with the walker
 and the gains' shoulder springs; and the steady upper-limb effort over the last 3 s of a 30-s stand at
@@ -69,7 +69,8 @@ SCHEMA = "posturemap.sensitivity"
 SHIFT_CONDITIONS = ("baseline", "posture_follower")
 STEADY_S = 3.0            # the steady effort at neutral: the mean over the run's last 3 s
 VARIANTS_FOLDER = "sensitivity"
-WALKER_STATICS = "the walker does not enter the statics: the default body's statics"
+WALKER_STATICS = ("the statics are designed with the nominal walker's stiffness (in the body's stiffness only): "
+                  "the default body's statics")
 DAMPING_STATICS = "joint damping does not act in the statics: the default body's statics"
 DYNAMICS_ONLY = {"walker_hand_stiffness": WALKER_STATICS, "joint_damping": DAMPING_STATICS}
 

@@ -60,7 +60,7 @@ def _findings(out: dict, rows: dict) -> list[str]:
         f = [r["shifts"]["posture_follower"]["mean_effort_N"] for _, r in vs]
         better = [value_text(v) for (v, _), x, y in zip(vs, b, f) if x is not None and y is not None and y < x]
         falls = [value_text(v) for v, r in vs if _falls(r) != "none"]
-        statics = ("the statics do not change (the walker does not enter them)" if e["name"] == "walker_hand_stiffness"
+        statics = ("the statics do not change (designed with the nominal walker)" if e["name"] == "walker_hand_stiffness"
                    else "the statics do not change (damping does not act in them)" if e["name"] == "joint_damping"
                    else f"holdable by the lower limbs {ll} of {d['statics']['n_postures']} postures")
         said.append(
