@@ -170,7 +170,8 @@ def test_a_rerun_reuses_the_artifact_and_the_study_writes_its_table(stage, monke
     md, csv = study.main(results, out)
     text = md.read_text()
     assert md == results / "comparisons" / "sensitivity.md" and text.count("| strength_scale |") == 3
-    assert "What the numbers say" in text and len(csv.read_text().splitlines()) == 1 + 19
+    assert "What the numbers say" in text and len(csv.read_text().splitlines()) == 1 + 25
+    assert text.count("| stability_tolerance_deg |") == 3 and text.count("| stability_disturbance_Nm |") == 3
     assert text.count("| contact |") == 2 and "| contact | legacy |" in text
     assert text.count("| joint_damping |") == 3 and "| ankle_ligaments | none |" in text
 
