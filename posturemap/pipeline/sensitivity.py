@@ -11,13 +11,15 @@ sensitivity run.  The elements of the seed-002 body (:data:`ELEMENTS`):
   varied by factors 0.5, 1, 2 through the hand stiffness k_hand = 250, 500, 1000 N/m (the published range;
   the lever arm d is our assumption and stays);
 * the contact rows of the statics (the soles' wrench cone, or posturemap <= 0.2's unsourced free-moment bound);
+* the stability requirement of the force sharing (:mod:`posturemap.muscles.stable_statics`, our design
+  requirement): its tolerance delta = 1, 2, 5 deg and its disturbance d = 0, 3.98 (seed 000's reach), 10 N m;
 * the share of a co-activated muscle in its channel (lateral gastrocnemius and peroneus longus with the medial
   gastrocnemius channel, peroneus tertius with tibialis anterior; Gartman et al. 2008 give no share): 0.5, 1.0,
   through a variant subject file (:func:`variant_channels`).  A subject without co-activated muscles skips it.
 
 Every variant changes one value and keeps the others at the subject's (the default body, whose artifacts
 the earlier stages wrote).  Per variant: the statics over the grid stage's postures (holdable postures,
-strict and by the lower limbs; the walker does not enter the statics, so its variants reuse the
+strict and by the lower limbs; the statics are designed with the nominal walker, so its variants reuse the
 default's), the standing body at neutral (:func:`~posturemap.simulation.stability.stance_stability`
 with the muscles' stiffness under the baseline pattern and under the posture follower, with the walker
 and the gains' shoulder springs; and the steady upper-limb effort over the last 3 s of a 30-s stand at
@@ -50,13 +52,14 @@ from ..infra.artifacts import input_hash, read_verified_json, shipped_file, to_j
 from ..infra.executors import make_executor
 from ..infra.stage_cache import reusable, write_summary
 from ..model.standing import human_model, human_model_hash
+from ..muscles.stable_statics import REACH_DISTURBANCE_NM
 from ..muscles.statics import StaticsSettings
 from ..posture.grid import load_grid
 from ..posture.polymap import load_map
 from ..simulation.gain_search import MIRROR_TOLERANCE
 from ..simulation.protocol import (CONDITIONS, MIRROR_IMAGES, TARGETS, ProtocolContext, ProtocolSpec, run_one,
                                    spec_from_artifacts, steady_effort)
-from ..simulation.stability import follower_stiffness, muscle_stiffness, stance_stability
+from ..simulation.stability import follower_stiffness, stance_stability
 from ..simulation.upper_limb import UpperLimbGains
 from .folders import locked, subject_source
 from .seed002 import protocol_companions, protocol_key
@@ -66,7 +69,8 @@ SCHEMA = "posturemap.sensitivity"
 SHIFT_CONDITIONS = ("baseline", "posture_follower")
 STEADY_S = 3.0            # the steady effort at neutral: the mean over the run's last 3 s
 VARIANTS_FOLDER = "sensitivity"
-WALKER_STATICS = "the walker does not enter the statics: the default body's statics"
+WALKER_STATICS = ("the statics are designed with the nominal walker's stiffness (in the body's stiffness only): "
+                  "the default body's statics")
 DAMPING_STATICS = "joint damping does not act in the statics: the default body's statics"
 DYNAMICS_ONLY = {"walker_hand_stiffness": WALKER_STATICS, "joint_damping": DAMPING_STATICS}
 
@@ -103,6 +107,14 @@ ELEMENTS = (
             "legacy: our old assumption",
             "surface: Caron, Pham & Nakamura 2015 (the default); legacy: posturemap <= 0.2's free moment within "
             "mu (half_width / 3) f_z, a radius no source gave"),
+    Element("stability_tolerance_deg", "the stability requirement's tolerance delta (margin m = (r + d) / delta)", "deg",
+            (1.0, 2.0, 5.0), "our design requirement",
+            "posturemap.muscles.stable_statics: the moments left to the arms (r = 1 N m) and the disturbance d move "
+            "the posture by at most delta; 2 deg is issue 29's expectation of the stimulated body"),
+    Element("stability_disturbance_Nm", "the stability requirement's disturbance d", "N m",
+            (0.0, REACH_DISTURBANCE_NM, 10.0), "seed 000's reaching load (3.98 N m) and a range about it",
+            "0: the arms' reserve alone; 3.98 N m: seed 000's 1-kg jar at the 16-in reach (Methods B); 10 N m: a "
+            "heavier or farther load"),
     Element("coactivation_share", "share of a co-activated muscle in its channel (LG, PL with MG; PT with TA)", "-",
             (0.0, 0.5, 1.0), "our assumption",
             "Gartman et al. 2008 name the co-activations, not how fully the channel recruits the second muscle; "
@@ -188,11 +200,17 @@ def _stability(spec: ProtocolSpec, gains: UpperLimbGains) -> dict:
     """Stance stability at neutral with the muscles' stiffness under baseline stimulation and the posture follower."""
     ctx = ProtocolContext(spec)
     z = ctx.neutral.z
-    stiffness = {"baseline": muscle_stiffness(ctx.model, ctx.muscles, np.clip(ctx.baseline, 0.0, 1.0), z),
-                 "posture_follower": follower_stiffness(ctx.model, ctx.muscles, ctx.activation_map, z)}
+    index = [ctx.activation_map.output_names.index(n) for n in ctx.muscles.names]
+    c0 = ctx.model.com(z)
+    followed = ctx.activation_map.evaluate(float(c0[0]), float(c0[1]), extrapolate=True, clip=(0.0, 1.0))[index]
+    # (activations, the controller's feedback stiffness): the muscles' forces enter the chain's equilibrium too
+    under = {"baseline": (np.clip(ctx.baseline, 0.0, 1.0), None),
+             "posture_follower": (followed, follower_stiffness(ctx.model, ctx.muscles, ctx.activation_map, z,
+                                                               feedback_only=True))}
     out = {}
-    for c, K in stiffness.items():
-        s = stance_stability(ctx.model, z, gains, spec.config.passive, extra_stiffness=K, walker=spec.config.walker)
+    for c, (a, K) in under.items():
+        s = stance_stability(ctx.model, z, gains, spec.config.passive, extra_stiffness=K, walker=spec.config.walker,
+                             muscles=ctx.muscles, activations=a)
         out[c] = {"n_unstable": s["n_unstable"], "min_eigenvalue": s["min_eigenvalue"],
                   "max_eigenvalue": max(s["eigenvalues"]), "worst_mode_joints": s["worst_mode_joints"]}
     return out
@@ -203,7 +221,12 @@ def _statics_counts(statics: dict) -> dict:
     return {"n_postures": statics["summary"]["n_postures"], "n_holdable_strict": r["n_holdable_strict"],
             "n_holdable_lower_limb": r["n_holdable_lower_limb"], "strength_scale": statics["strength_scale"],
             "passive_scale": statics["passive"]["settings"]["scale"],
-            "contact": statics["settings"].get("contact", "legacy")}
+            "contact": statics["settings"].get("contact", "legacy"),
+            # the stiffness of the statics (posturemap.muscles.stable_statics): the requirement's margin and how
+            # many postures meet it (stable), also held with every reserve <= the threshold (holdable and stable)
+            **{k: statics["summary"].get(k) for k in ("force_sharing", "stability_requirement", "n_stable",
+                                                      "n_positive_stiffness", "n_holdable_stable",
+                                                      "neutral_min_eigenvalue_Nm_per_rad")}}
 
 
 class _Inputs:
@@ -232,7 +255,9 @@ class _Inputs:
                          "ankle_ligaments": self.spec.config.passive.ankle_ligaments,
                          "joint_damping": self.spec.config.passive.damping,
                          "walker_hand_stiffness": self.spec.config.walker.hand_stiffness,
-                         "contact": self.settings.contact, "coactivation_share": coactivation_share(self.source)}
+                         "contact": self.settings.contact, "coactivation_share": coactivation_share(self.source),
+                         "stability_tolerance_deg": self.settings.stability_tolerance_deg,
+                         "stability_disturbance_Nm": self.settings.stability_disturbance_Nm}
 
     def key(self, gains: UpperLimbGains, elements) -> str:
         files = [self.spec.joint_map_path, self.spec.activation_map_path, self.dir / "statics.json"]
@@ -261,6 +286,8 @@ class _Inputs:
             passive = dataclasses.replace(passive, ankle_ligaments=str(value))
         elif element == "contact":
             settings = dataclasses.replace(settings, contact=str(value))
+        elif element in ("stability_tolerance_deg", "stability_disturbance_Nm"):
+            settings = dataclasses.replace(settings, **{element: float(value)})
         else:
             raise ValueError(f"unknown sensitivity element {element!r}")
         statics = run_activation_stage(self.grid, human_model(subject), folder, self.degree, settings, passive,

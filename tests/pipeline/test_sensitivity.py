@@ -38,10 +38,16 @@ def stage(tmp_path_factory):
 def test_every_variant_changes_one_element_and_is_measured(stage):
     _, out, _, _, _, s = stage
     rows = {r["id"]: r for r in s["variants"]}
-    assert len(rows) == 13 and s["defaults"] == {"strength_scale": 0.5, "passive_scale": 1.0,
+    from posturemap.muscles.stable_statics import REACH_DISTURBANCE_NM
+    assert len(rows) == 17 and s["defaults"] == {"strength_scale": 0.5, "passive_scale": 1.0,
                                                 "ankle_ligaments": "demers2017", "joint_damping": 5.0,
                                                 "walker_hand_stiffness": 500.0, "contact": "surface",
-                                                "coactivation_share": 1.0}
+                                                "coactivation_share": 1.0, "stability_tolerance_deg": 2.0,
+                                                "stability_disturbance_Nm": REACH_DISTURBANCE_NM}
+    for rid in ("stability_tolerance_deg=5", "stability_disturbance_Nm=0"):   # a lower margin: never stiffer
+        st, default = rows[rid]["statics"], rows["default"]["statics"]
+        assert st["stability_requirement"]["margin_Nm_per_rad"] < default["stability_requirement"]["margin_Nm_per_rad"]
+        assert st["n_stable"] >= default["n_stable"]
     for e in s["elements"]:
         assert len(e["rows"]) == (2 if e["name"] in ("contact", "ankle_ligaments") else 3)
         assert e["rows"].count("default") == 1
@@ -114,7 +120,7 @@ def test_the_default_body_reuses_the_current_protocol_stage(stage):
     # neutral runs for all; shifts for all but the default: the left side and one right-side check run, and
     # the other right-side runs where the check disagreed
     failed = sum(not r["mirror"]["passed"] for r in s["variants"] if r["id"] != "default")
-    assert s["n_runs"] == 13 * 3 + 12 * (2 * 3 + 1) + 3 * failed
+    assert s["n_runs"] == 17 * 3 + 16 * (2 * 3 + 1) + 3 * failed
 
 
 @pytest.mark.slow      # the sensitivity stage fixture: about 2 min
@@ -169,7 +175,8 @@ def test_a_rerun_reuses_the_artifact_and_the_study_writes_its_table(stage, monke
     md, csv = study.main(results, out)
     text = md.read_text()
     assert md == results / "comparisons" / "sensitivity.md" and text.count("| strength_scale |") == 3
-    assert "What the numbers say" in text and len(csv.read_text().splitlines()) == 1 + 19
+    assert "What the numbers say" in text and len(csv.read_text().splitlines()) == 1 + 25
+    assert text.count("| stability_tolerance_deg |") == 3 and text.count("| stability_disturbance_Nm |") == 3
     assert text.count("| contact |") == 2 and "| contact | legacy |" in text
     assert text.count("| joint_damping |") == 3 and "| ankle_ligaments | none |" in text
 
@@ -181,7 +188,8 @@ def test_variant_subject_is_the_same_body_with_another_strength(tmp_path):
     with pytest.raises(ValueError, match="strength_scale"):
         variant_subject(str(tmp_path / "no_strength.toml"), 0.8, tmp_path / "v")
     assert [e.name for e in ELEMENTS] == ["strength_scale", "passive_scale", "ankle_ligaments", "joint_damping",
-                                          "walker_hand_stiffness", "contact", "coactivation_share"]
+                                          "walker_hand_stiffness", "contact", "stability_tolerance_deg",
+                                          "stability_disturbance_Nm", "coactivation_share"]
 
 
 def test_variant_channels_change_the_co_activated_shares_only(tmp_path):
