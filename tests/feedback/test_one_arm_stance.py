@@ -1,7 +1,6 @@
 """Why seed 000's one-arm stance keeps its joint tone: no stimulation holds it on the published body."""
 
 import numpy as np
-import pytest
 
 from posturemap.feedback.perturbations import ONE_ARM_TONE, one_arm_stiffness
 from posturemap.muscles.passive import PassiveJoints

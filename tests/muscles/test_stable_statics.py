@@ -1,7 +1,6 @@
 """Stability-aware force sharing (posturemap.muscles.stable_statics, issue 29 item 2): the least stress that balances a
 posture with the body's least stiffness eigenvalue above a margin."""
 
-import dataclasses
 
 import numpy as np
 import pytest

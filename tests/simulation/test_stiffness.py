@@ -11,7 +11,7 @@ from posturemap.muscles import osim_export
 from posturemap.muscles.passive import PassiveJoints
 from posturemap.muscles.stiffness import BodyStiffness
 from posturemap.simulation.dynamics import body_function
-from posturemap.simulation.stability import muscle_stiffness, stance_stability, support_matrix
+from posturemap.simulation.stability import muscle_stiffness, support_matrix
 from posturemap.simulation.upper_limb import UpperLimbGains, shoulder_positions
 from posturemap.simulation.walker import WalkerSupport, torso_pitch_expr
 
