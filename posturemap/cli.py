@@ -23,8 +23,10 @@ import numpy as np
 from .infra import locks, progress
 from .infra.artifacts import is_bare_name, require_model
 from .infra.errors import PosturemapError
+from .model.playback import RunScene, write_run_html
 from .model.viewer import PostureViewer, write_static_html
 from .pipeline.folders import locked
+from .pipeline.playback_files import load_run
 from .pipeline.report import console_summary, write_report
 from .pipeline.reproduce import STUDIES, STUDIES_000, STUDIES_TRAJOPT, reproduce, run_trajopt
 from .pipeline.settings import ConfigError, load_config
@@ -155,7 +157,27 @@ def _stage_command(upto):
     return run
 
 
+def _view_run(args, model):
+    """``view --run FILE``: play a simulated shift or a trajectory-optimisation solution (see model.playback)."""
+    frames = load_run(args.run, model).frames
+    if args.html:
+        write_run_html(args.html, model, frames, fps=args.fps)
+        print(f"wrote {args.html}")
+        return
+    with PostureViewer(model, host=args.host) as viewer:
+        RunScene(viewer, frames.resample(args.fps)).play(args.fps, repetitions=1000)
+        print(f"meshcat viewer at {viewer.url()}: {frames.title}, {frames.duration:.1f} s "
+              "(the Animations panel has the time slider; Ctrl-C to stop)")
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+
+
 def cmd_view(args):
+    if args.run is not None:
+        return _view_run(args, _stage_cfg(args, _config(args)).spec.build())
     cfg = _config(args)
     scfg = _stage_cfg(args, cfg)
     path = stage_dir(cfg["study"]["results"], scfg.spec) / "postures.json"
@@ -288,10 +310,16 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     _grid_opts(p)
     p.set_defaults(func=_stage_command("statics"))
-    p = add("view", "show the grid postures in meshcat (reads <results>/<subject>/postures.json); "
-                    "--html FILE writes a self-contained page instead")
+    p = add("view", "show the grid postures in meshcat (reads <results>/<subject>/postures.json), or play a run "
+                    "(--run FILE); --html FILE writes a self-contained page instead")
     _common(p)
     p.add_argument("--html", type=Path, default=None)
+    p.add_argument("--run", type=Path, default=None, metavar="RESULT",
+                   help="play a run instead of the grid: a simulation result (<results>/<subject>/simulations/"
+                        "*.npz: seed 002's shifts, seed 000's feedback runs) or a trajectory-optimisation solution "
+                        "(<results>/<subject>/trajopt/**/*.json), with the CoM's path and its command on the floor, "
+                        "the shoulder forces as arrows and the activations as bars")
+    p.add_argument("--fps", type=float, default=10.0, help="--run: samples a second of run time played (default 10)")
     p.add_argument("--host", default="127.0.0.1", metavar="ADDRESS",
                    help="address the meshcat server listens on (default loopback 127.0.0.1; e.g. 0.0.0.0 to let "
                         "other machines watch: an explicit choice, the viewer has no authentication)")
