@@ -33,6 +33,7 @@ from .pipeline.settings import ConfigError, load_config
 from .pipeline.stages import (PostureStageConfig, run_export_stage, run_posture_stages, run_seed000_stages,
                               run_shift_stages, stage_dir)
 from .posture.grid import load_grid
+from .posture.polymap import load_map
 from .pipeline.seed002 import run_gain_search_stage
 from .simulation.gain_search import GainSearchSettings
 from .stimulation.replay import main as replay_main
@@ -157,9 +158,18 @@ def _stage_command(upto):
     return run
 
 
-def _view_run(args, model):
+def _view_run(args, cfg, model):
     """``view --run FILE``: play a simulated shift or a trajectory-optimisation solution (see model.playback)."""
-    frames = load_run(args.run, model).frames
+    run = load_run(args.run, model)
+    frames = run.frames
+    if args.plot:
+        from .studies.run_timeseries import plot_run      # matplotlib: loaded only by the commands that plot
+        jm = stage_dir(cfg["study"]["results"], _stage_cfg(args, cfg).spec) / "joint_angle_map.json"
+        jmap = load_map(jm, expected_kind="joint_angle_map", expected_model_hash=model.model_hash) if jm.exists() else None
+        written = plot_run(run, jmap, args.plot)
+        print(f"wrote {', '.join(map(str, written))}" + ("" if jmap else f" (no {jm}: no commanded joint angles)"))
+        if not args.html:
+            return
     if args.html:
         write_run_html(args.html, model, frames, fps=args.fps)
         print(f"wrote {args.html}")
@@ -176,9 +186,9 @@ def _view_run(args, model):
 
 
 def cmd_view(args):
-    if args.run is not None:
-        return _view_run(args, _stage_cfg(args, _config(args)).spec.build())
     cfg = _config(args)
+    if args.run is not None:
+        return _view_run(args, cfg, _stage_cfg(args, cfg).spec.build())
     scfg = _stage_cfg(args, cfg)
     path = stage_dir(cfg["study"]["results"], scfg.spec) / "postures.json"
     grid = load_grid(path)
@@ -320,6 +330,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(<results>/<subject>/trajopt/**/*.json), with the CoM's path and its command on the floor, "
                         "the shoulder forces as arrows and the activations as bars")
     p.add_argument("--fps", type=float, default=10.0, help="--run: samples a second of run time played (default 10)")
+    p.add_argument("--plot", type=Path, default=None, metavar="PNG",
+                   help="--run: write the run's time series (joint angles vs the map's, UL effort, activations, CoM) "
+                        "to PNG (+ .csv beside it) instead of playing it (with --html: both)")
     p.add_argument("--host", default="127.0.0.1", metavar="ADDRESS",
                    help="address the meshcat server listens on (default loopback 127.0.0.1; e.g. 0.0.0.0 to let "
                         "other machines watch: an explicit choice, the viewer has no authentication)")

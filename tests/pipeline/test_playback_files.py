@@ -102,3 +102,13 @@ def test_view_run_writes_a_page_and_refuses_a_bad_file_in_one_line(human, human_
     assert cli_main(["-q", "view", "--run", str(bad), "--html", str(page), "--results", str(tmp_path / "results")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "bad.npz" in err[0]
+
+
+def test_view_run_plot_writes_the_time_series_beside_the_run(human, human_neutral, tmp_path):
+    path = _result(human, human_neutral.z).save(tmp_path / "baseline_forward.npz")
+    png = tmp_path / "baseline_forward.png"
+    assert cli_main(["-q", "view", "--run", str(path), "--plot", str(png), "--results", str(tmp_path / "results")]) == 0
+    assert png.stat().st_size > 10_000
+    header = png.with_suffix(".csv").read_text().splitlines()[0].split(",")
+    assert header[0] == "t_s" and "effort_N" in header and "vaslat_r_activation" in header
+    assert not any(h.startswith("map_") for h in header)          # no joint-angle map in this results folder
