@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import html as _html
 import json
+import warnings
 
 import numpy as np
 
@@ -32,7 +33,9 @@ from ..infra.errors import PosturemapError
 from .standing import StandingModel
 from .viewer import PostureViewer
 
-import meshcat.geometry as mg  # noqa: E402  (after .viewer, which imports meshcat quietly)
+with warnings.catch_warnings():     # meshcat 0.3.2 imports the deprecated zmq.eventloop.ioloop
+    warnings.simplefilter("ignore", DeprecationWarning)
+    import meshcat.geometry as mg
 
 FORCE_SCALE = 0.002          # m of arrow per N of shoulder force (300 N: a 60-cm arrow); display choice
 BAR_HEIGHT = 0.5             # m of bar at activation 1; display choice
@@ -90,7 +93,7 @@ class RunFrames:
     def duration(self) -> float:
         return float(self.t[-1] - self.t[0])
 
-    def resample(self, fps: float) -> "RunFrames":
+    def resample(self, fps: float) -> RunFrames:
         """The run at ``fps`` samples a second from its first time (linear interpolation between samples:
         a trajectory-optimisation solution is sampled at its mesh nodes only)."""
         if not (np.isfinite(fps) and fps > 0):

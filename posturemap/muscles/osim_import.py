@@ -41,7 +41,7 @@ class Function:
     kind: str
     data: tuple = ()                 # Constant: (value,); Linear: (slope, intercept); spline: (x, y); Multiplier
     scale: float = 1.0               # MultiplierFunction's scale (the inner function in ``inner``)
-    inner: "Function | None" = None
+    inner: Function | None = None
 
     def value(self, x: float) -> float:
         if self.kind == "Constant":
@@ -302,6 +302,15 @@ def _body_of(socket: str) -> str:
     return socket.rstrip("/").split("/")[-1] if socket else ""
 
 
+def _joint_side(joint_el, frames: dict, socket: str) -> tuple[str, np.ndarray]:
+    """(body, offset frame in it) of a joint's parent or child socket: one of its own offset frames, or a body."""
+    name = joint_el.findtext(socket, "")
+    f = frames.get(name)
+    if f is not None:
+        return _body_of(f.findtext("socket_parent", "")), _offset(f)
+    return _body_of(name), np.eye(4)
+
+
 def read_osim(path, *, allow_unsupported: bool = False) -> OsimModel:
     """Parse ``path`` (see the module docstring); refuses (naming them) the elements it cannot represent unless
     ``allow_unsupported`` (then :meth:`OsimModel.unsupported` lists them)."""
@@ -322,13 +331,8 @@ def read_osim(path, *, allow_unsupported: bool = False) -> OsimModel:
     for j in model.find("JointSet/objects") if model.find("JointSet/objects") is not None else []:
         frames = {f.get("name"): f for f in j.iterfind("frames/PhysicalOffsetFrame")}
 
-        def side(socket):
-            name = j.findtext(socket, "")
-            f = frames.get(name)
-            if f is not None:
-                return _body_of(f.findtext("socket_parent", "")), _offset(f)
-            return _body_of(name), np.eye(4)
-        (parent, p_off), (child, c_off) = side("socket_parent_frame"), side("socket_child_frame")
+        (parent, p_off), (child, c_off) = (_joint_side(j, frames, s) for s in ("socket_parent_frame",
+                                                                                "socket_child_frame"))
         names = []
         for c in j.iterfind("coordinates/Coordinate"):
             rng = tuple(float(s) for s in c.findtext("range", "0 0").split())

@@ -22,11 +22,22 @@ import numpy as np
 from posturemap.infra.artifacts import atomic_write_csv
 from posturemap.model.standing import human_model
 from posturemap.pipeline.folders import subject_source
-from posturemap.pipeline.playback_files import PlayedRun, commanded_joint_angles, load_run
+from posturemap.pipeline.playback_files import (
+    PlayedRun,
+    commanded_joint_angles,
+    load_run,
+)
 from posturemap.posture.polymap import PolynomialMap, load_map
 from posturemap.simulation.protocol import CONDITIONS, TARGETS
 
-from ._common import figure_path, plt, pretty_joint, run_as_script, savefig, write_figure_caption
+from ._common import (
+    figure_path,
+    plt,
+    pretty_joint,
+    run_as_script,
+    savefig,
+    write_figure_caption,
+)
 
 FIGURES = {"joints": "Fig. 8", "effort": "Fig. 9", "com": "Fig. 7"}      # Audu et al. 2014's figure of each panel
 _EVERY_S = 0.1          # s between the CSV's rows
@@ -73,7 +84,7 @@ def plot_run(run: PlayedRun, joint_map: PolynomialMap | None, png) -> list[Path]
         for j, n in enumerate(f.muscle_names):
             if n.endswith("_l"):
                 continue
-            line, = ax.plot(f.t, f.activations[:, j], lw=1.0, label=n[:-2] if n.endswith("_r") else n)
+            line, = ax.plot(f.t, f.activations[:, j], lw=1.0, label=n.removesuffix("_r"))
             if n.endswith("_r") and n[:-2] + "_l" in f.muscle_names:
                 ax.plot(f.t, f.activations[:, f.muscle_names.index(n[:-2] + "_l")], lw=0.8, ls="--",
                         color=line.get_color())

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from posturemap.infra.artifacts import atomic_write_text
 from posturemap.model.playback import write_run_html
 from posturemap.model.standing import human_model
 from posturemap.pipeline.folders import subject_source
 from posturemap.pipeline.playback_files import load_run
 from posturemap.simulation.protocol import CONDITION_LABELS, CONDITIONS, TARGETS
-from posturemap.infra.artifacts import atomic_write_text
 
 from ._common import FIGURES, figure_path, run_as_script, table_path
 

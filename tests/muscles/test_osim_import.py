@@ -8,7 +8,11 @@ import pytest
 from scipy.interpolate import CubicSpline
 
 from posturemap.muscles.gait2392_check import DEFAULT_GAIT2392_OSIM, opensim_available
-from posturemap.muscles.osim_import import OsimImportError, natural_cubic_spline, read_osim
+from posturemap.muscles.osim_import import (
+    OsimImportError,
+    natural_cubic_spline,
+    read_osim,
+)
 from posturemap.muscles.osim_reference import check_file
 
 OSIM = DEFAULT_GAIT2392_OSIM

@@ -8,8 +8,13 @@ import pytest
 from posturemap.cli import main as cli_main
 from posturemap.infra.artifacts import ArtifactError
 from posturemap.model.viewer import scene_commands
-from posturemap.pipeline.playback_files import (RunFileError, RunKind, commanded_joint_angles, load_run,
-                                                run_kind)
+from posturemap.pipeline.playback_files import (
+    RunFileError,
+    RunKind,
+    commanded_joint_angles,
+    load_run,
+    run_kind,
+)
 from posturemap.posture.polymap import load_map
 from posturemap.simulation.simulator import SimulationResult
 from posturemap.simulation.upper_limb import shoulder_positions
