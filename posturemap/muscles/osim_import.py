@@ -6,7 +6,7 @@ coordinates (default, range, locked) and muscles (maximum isometric force, optim
 length, pennation at optimal fibre length and the path points with their kinds) into dataclasses;
 :meth:`OsimModel.body_placements` and :meth:`OsimModel.center_of_mass` evaluate the body tree at given
 coordinates (OpenSim's ``CustomJoint``: body-fixed rotations about axes 1-3, then translations along
-axes 4-6 in the parent offset frame; ``SimmSpline`` functions as OpenSim's natural cubic spline).
+axes 4-6 in the parent offset frame; ``SimmSpline`` functions as OpenSim evaluates them, :func:`simm_spline`).
 
 What cannot be represented is named, never silently changed: :meth:`OsimModel.unsupported` lists every joint
 type, transform function, path-point kind and wrap object the reader does not evaluate, and
@@ -39,7 +39,8 @@ class OsimImportError(PosturemapError, ValueError):
 class Function:
     """One transform-axis function of its coordinates: ``kind`` and its data (see :meth:`value`)."""
     kind: str
-    data: tuple = ()                 # Constant: (value,); Linear: (slope, intercept); spline: (x, y); Multiplier
+    data: tuple = ()                 # Constant: (value,); Linear: (slope, intercept); SimmSpline: simm_spline's
+                                     # coefficients; NaturalCubicSpline: (x, y)
     scale: float = 1.0               # MultiplierFunction's scale (the inner function in ``inner``)
     inner: Function | None = None
 
@@ -48,11 +49,67 @@ class Function:
             return float(self.data[0])
         if self.kind == "LinearFunction":
             return float(self.data[0] * x + self.data[1])
-        if self.kind in ("SimmSpline", "NaturalCubicSpline"):
+        if self.kind == "SimmSpline":
+            return simm_spline_value(self.data, x)
+        if self.kind == "NaturalCubicSpline":
             return float(natural_cubic_spline(np.asarray(self.data[0]), np.asarray(self.data[1]), x))
         if self.kind == "MultiplierFunction":
             return self.scale * self.inner.value(x)
         raise OsimImportError(f"transform function {self.kind} is not evaluated by posturemap")
+
+
+def simm_spline(xk, yk) -> tuple:
+    """OpenSim's ``SimmSpline`` of the knots (xk, yk): the cubic spline of Forsythe, Malcolm & Moler (1977,
+    Computer Methods for Mathematical Computations, routine SPLINE), whose end conditions match the third
+    derivatives of the cubics through the first and last four knots (two knots: a line; three: the FMM rule
+    as OpenSim applies it).  Returns (x, y, b, c, d): y_i + dx (b_i + dx (c_i + dx d_i)) on [x_i, x_i+1], the
+    line of slope b at either end beyond the knots (tested equal to OpenSim's ``calcValue``)."""
+    x, y = np.asarray(xk, dtype=float), np.asarray(yk, dtype=float)
+    n = len(x)
+    if n < 2 or len(y) != n or np.any(np.diff(x) <= 0):
+        raise OsimImportError(f"a SimmSpline needs >= 2 knots of increasing x, got x = {list(x)}")
+    b, c, d = np.zeros(n), np.zeros(n), np.zeros(n)
+    if n == 2:
+        b[:] = (y[1] - y[0]) / (x[1] - x[0])
+        return x, y, b, c, d
+    m = n - 1
+    d[0] = x[1] - x[0]
+    c[1] = (y[1] - y[0]) / d[0]
+    for i in range(1, m):
+        d[i] = x[i + 1] - x[i]
+        b[i] = 2.0 * (d[i - 1] + d[i])
+        c[i + 1] = (y[i + 1] - y[i]) / d[i]
+        c[i] = c[i + 1] - c[i]
+    b[0], b[m], c[0], c[m] = -d[0], -d[n - 2], 0.0, 0.0
+    if n > 3:
+        c[0] = (c[2] / (x[3] - x[1]) - c[1] / (x[2] - x[0])) * d[0] ** 2 / (x[3] - x[0])
+        c[m] = -(c[n - 2] / (x[m] - x[n - 3]) - c[n - 3] / (x[n - 2] - x[n - 4])) * d[n - 2] ** 2 / (x[m] - x[n - 4])
+    for i in range(1, n):                  # forward elimination
+        t = d[i - 1] / b[i - 1]
+        b[i] -= t * d[i - 1]
+        c[i] -= t * c[i - 1]
+    c[m] /= b[m]
+    for i in range(n - 2, -1, -1):         # back substitution
+        c[i] = (c[i] - d[i] * c[i + 1]) / b[i]
+    b[m] = (y[m] - y[n - 2]) / d[n - 2] + d[n - 2] * (c[n - 2] + 2.0 * c[m])
+    for i in range(m):
+        b[i] = (y[i + 1] - y[i]) / d[i] - d[i] * (c[i + 1] + 2.0 * c[i])
+        d[i] = (c[i + 1] - c[i]) / d[i]
+        c[i] = 3.0 * c[i]
+    c[m], d[m] = 3.0 * c[m], d[n - 2]
+    return x, y, b, c, d
+
+
+def simm_spline_value(coefficients: tuple, v: float) -> float:
+    """The value at ``v`` of a spline of :func:`simm_spline`."""
+    x, y, b, c, d = coefficients
+    if v < x[0]:
+        return float(y[0] + (v - x[0]) * b[0])
+    if v > x[-1]:
+        return float(y[-1] + (v - x[-1]) * b[-1])
+    i = int(min(max(np.searchsorted(x, v) - 1, 0), len(x) - 2))
+    dx = v - x[i]
+    return float(y[i] + dx * (b[i] + dx * (c[i] + dx * d[i])))
 
 
 def natural_cubic_spline(xk: np.ndarray, yk: np.ndarray, x: float) -> float:
@@ -291,7 +348,7 @@ def _function(el) -> Function:
     if kind in ("SimmSpline", "NaturalCubicSpline"):
         x = tuple(float(s) for s in el.findtext("x", "").split())
         y = tuple(float(s) for s in el.findtext("y", "").split())
-        return Function(kind, (x, y))
+        return Function(kind, simm_spline(x, y) if kind == "SimmSpline" else (x, y))
     if kind == "MultiplierFunction":
         inner = next((c for c in el.find("function") or [] if isinstance(c.tag, str)), None)
         return Function(kind, (), float(el.findtext("scale", "1")), _function(inner) if inner is not None else None)
@@ -388,4 +445,4 @@ def read_osim(path, *, allow_unsupported: bool = False) -> OsimModel:
 
 
 __all__ = ["Body", "Coordinate", "Function", "Joint", "Muscle", "OsimImportError", "OsimModel", "PathPoint",
-           "TransformAxis", "natural_cubic_spline", "read_osim"]
+           "TransformAxis", "natural_cubic_spline", "read_osim", "simm_spline", "simm_spline_value"]

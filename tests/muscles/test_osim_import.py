@@ -8,11 +8,8 @@ import pytest
 from scipy.interpolate import CubicSpline
 
 from posturemap.muscles.gait2392_check import DEFAULT_GAIT2392_OSIM, opensim_available
-from posturemap.muscles.osim_import import (
-    OsimImportError,
-    natural_cubic_spline,
-    read_osim,
-)
+from posturemap.muscles.osim_import import (OsimImportError, natural_cubic_spline, read_osim, simm_spline,
+                                            simm_spline_value)
 from posturemap.muscles.osim_reference import check_file
 
 OSIM = DEFAULT_GAIT2392_OSIM
@@ -33,6 +30,8 @@ def _within_targets(a):
     assert a.moment_arm_m < 2e-3, a                # moment arms within 2 mm
     assert a.mass_kg == 0 and a.mass_center_m == 0 and a.inertia_kg_m2 == 0
     assert a.muscle_parameters == 0                # equal to the file's
+    # measured: OpenSim's own arithmetic (SimmSpline as OpenSim evaluates it); the moment arms by differences
+    assert a.com_m < 1e-9 and a.length_m < 1e-9 and a.moment_arm_m < 1e-6, a
 
 
 @needs_file
@@ -91,3 +90,21 @@ def test_natural_cubic_spline_and_its_linear_ends():
         assert natural_cubic_spline(x, y, v) == pytest.approx(float(ref(v)), abs=1e-12)
     assert natural_cubic_spline(x, y, 0.5) == pytest.approx(y[-1] + 0.2 * float(ref(0.3, 1)), abs=1e-12)
     assert natural_cubic_spline(x, y, -2.5) == pytest.approx(y[0] - 0.5 * float(ref(-2.0, 1)), abs=1e-12)
+
+
+def test_simm_spline_interpolates_smoothly_and_extends_linearly():
+    x = np.array([-2.0944, -1.5708, -1.0472, -0.5236, 0.0, 0.1745])
+    y = np.array([-0.0032, 0.00179, 0.00411, 0.0041, 0.00212, 0.001])
+    co = simm_spline(x, y)
+    np.testing.assert_allclose([simm_spline_value(co, v) for v in x], y, atol=1e-15)
+    h = 1e-7
+    for k in x[1:-1]:                       # C1 (and C2) at the inner knots
+        left = (simm_spline_value(co, k) - simm_spline_value(co, k - h)) / h
+        right = (simm_spline_value(co, k + h) - simm_spline_value(co, k)) / h
+        assert left == pytest.approx(right, abs=1e-5)
+    slope = (simm_spline_value(co, x[-1]) - simm_spline_value(co, x[-1] - h)) / h
+    assert simm_spline_value(co, x[-1] + 0.5) == pytest.approx(y[-1] + 0.5 * slope, abs=1e-6)
+    line = simm_spline([0.0, 2.0], [1.0, 5.0])
+    assert simm_spline_value(line, 1.0) == 3.0 and simm_spline_value(line, -1.0) == -1.0
+    with pytest.raises(OsimImportError, match="increasing"):
+        simm_spline([0.0, 0.0, 1.0], [1.0, 2.0, 3.0])
