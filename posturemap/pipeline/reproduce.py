@@ -28,7 +28,7 @@ log = logging.getLogger("posturemap")
 
 # studies run by `reproduce`, in order; each is posturemap/studies/<name>.py with main(results, subject_dir)
 STUDIES = ("fig1_grid", "fig4_joint_maps", "joint_strategies", "fig5_activation_maps", "moment_arms",
-           "gait2392_geometry", "gain_table", "fig6_10_posture_shifts", "sensitivity")
+           "gait2392_geometry", "gain_table", "fig6_10_posture_shifts", "run_timeseries", "sensitivity")
 # seed 000's studies, run on <results>/<seed000 subject>/ after its stages
 STUDIES_000 = ("table1_induced", "fig5_accel_map", "table2_regression", "fig7_tuning", "fig8_9_evaluation")
 # the trajectory-optimisation lower bound (after both seeds: it compares their controllers)
@@ -37,8 +37,8 @@ STUDIES_TRAJOPT = ("trajopt_lower_bound",)
 STUDIES_COMBINED = ("combined_controller",)
 # the report's sections, in order (reproduce and `posturemap report` build it the same way)
 REPORT_ORDER = STUDIES + STUDIES_000 + STUDIES_TRAJOPT + STUDIES_COMBINED
-# the meshcat page of the grid postures (skipped by --no-html)
-STUDIES_HTML = ("postures_page",)
+# the meshcat pages (skipped by --no-html): the grid postures; every seed-002 shift played back (human subjects)
+STUDIES_HTML = ("postures_page", "shift_animations")
 # the source tree whose git commit the manifest records
 SOURCE_ROOT = Path(__file__).resolve().parents[2]
 
@@ -128,7 +128,7 @@ def _reproduce(cfg, stage_cfg, scheduler, workers, progress, seed000, html) -> d
         written += run_studies(results, out, STUDIES_COMBINED)
     if html:
         t = time.perf_counter()
-        written += run_studies(results, out, STUDIES_HTML)
+        written += run_studies(results, out, STUDIES_HTML if human else STUDIES_HTML[:1])
         timings["meshcat_page"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
     compute = update_ledger(results, timings, out.name, Path(cfg["seed000"]["subject"]).stem, started)
