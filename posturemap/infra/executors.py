@@ -109,8 +109,15 @@ def make_executor(scheduler: str | None = None, workers: int | None = None, labe
         with wrap(pool) as ex:
             yield ex
     except BaseException:
-        # interrupted (Ctrl-C) or failed: drop the queued tasks instead of draining them; what finished is
-        # already written by its stage
+        # interrupted (Ctrl-C) or failed: drop the queued tasks and stop the running ones instead of draining
+        # them (a worker the terminal's Ctrl-C did not reach would finish its point first); what finished is
+        # already written by its stage, and a task stopped here is never written
+        running = list((getattr(pool, "_processes", None) or {}).values())     # (shutdown forgets them)
         pool.shutdown(wait=False, cancel_futures=True)
+        for proc in running:
+            with contextlib.suppress(Exception):
+                proc.terminate()
+        with contextlib.suppress(Exception):
+            pool.shutdown(wait=True)
         raise
     pool.shutdown(wait=True)

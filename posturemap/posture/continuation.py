@@ -51,6 +51,7 @@ from .grid_points import (GridSettings, ModelSpec, base_record, context, posture
 from ..infra.artifacts import (ArtifactError, canonical_checksum, read_verified_json, to_json_line, verified_payload,
                                write_verified_json)
 from ..infra.executors import make_executor
+from ..infra.interrupts import raise_if_interrupted
 
 log = logging.getLogger("posturemap")
 
@@ -125,6 +126,7 @@ def _warm_source(point: Index, parent: Index | None, done: dict[Index, dict]):
 def sweep_point(spec: ModelSpec, settings: GridSettings, point: Index, offset, source) -> dict:
     """One continuation step: solve ``point`` from ``source`` (see :func:`_warm_source`); the multistart
     path when the warm start is not accepted."""
+    raise_if_interrupted()
     model, _, neutral = context(spec, settings)
     solver = sweep_solver(spec, settings)
     t0 = time.perf_counter()
@@ -135,6 +137,7 @@ def sweep_point(spec: ModelSpec, settings: GridSettings, point: Index, offset, s
         return record
     src, z0, lam_x, lam_g = source
     sol = solver.solve(target, neutral.z if z0 is None else z0, lam_x, lam_g)
+    raise_if_interrupted()              # the solver returns from a Ctrl-C: never a result
     accepted = settings.acceptance.accepts(sol, neutral.com[2])
     warm = {"from": src, "solver": settings.sweep_solver, **sol.summary(), "accepted": accepted}
     if not accepted:

@@ -36,7 +36,7 @@ import numpy as np
 from .continuation import run_continuation
 from .grid_points import (GRID_METHODS, GridSettings, GridSpec, ModelSpec, clear_context, context, point_starts,
                           solve_point)
-from ..infra import progress as console
+from ..infra import interrupts, progress as console
 from ..infra.artifacts import (ArtifactError, input_hash, read_verified_json,
                                write_verified_json)
 from ..infra.executors import make_executor
@@ -121,7 +121,8 @@ def run_grid(spec: ModelSpec, out_dir: str | Path, grid: GridSpec = GridSpec(), 
     ap, ml = grid.offsets()
     t0 = time.perf_counter()
     run = run_continuation if settings.method == "continuation" else _run_multistart
-    points, method_summary = run(spec, settings, ap, ml, cache, scheduler=scheduler, workers=workers)
+    with interrupts.watching():         # a Ctrl-C the solver swallows still stops the grid, uncached
+        points, method_summary = run(spec, settings, ap, ml, cache, scheduler=scheduler, workers=workers)
     ordered = [points[(i, j)] for i in range(ap.size) for j in range(ml.size)]
     result = {
         "schema": GRID_SCHEMA, "schema_version": GRID_SCHEMA_VERSION, "key": key, "complete": True,

@@ -23,6 +23,7 @@ import numpy as np
 
 from .solver import IPOPT_SUCCESS, AcceptanceRule, PostureSolution, PostureSolver, neutral_posture, random_starts
 from ..model.standing import StandingModel, human_model, load_robot
+from ..infra.interrupts import raise_if_interrupted
 
 GRID_METHODS = ("continuation", "multistart")
 SWEEP_SOLVERS = ("sqp", "ipopt")
@@ -197,6 +198,7 @@ def posture_fields(model: StandingModel, sol: PostureSolution, target: np.ndarra
 
 def solve_point(spec: ModelSpec, settings: GridSettings, i_ap: int, j_ml: int, ap: float, ml: float) -> dict:
     """Solve one grid point from all its starts (IPOPT); returns the JSON-ready point record."""
+    raise_if_interrupted()
     model, solver, neutral = context(spec, settings)
     t0 = time.perf_counter()
     record, target = base_record(model, neutral, i_ap, j_ml, ap, ml, "multistart")
@@ -209,6 +211,7 @@ def solve_point(spec: ModelSpec, settings: GridSettings, i_ap: int, j_ml: int, a
     best = None
     for z0 in point_starts(model, neutral.z, settings, i_ap, ml, j_ml):
         sol = solver.solve(target, z0)
+        raise_if_interrupted()          # IPOPT returns from a Ctrl-C as from a failed start: never a result
         accepted = rule.accepts(sol, neutral.com[2])
         record["starts"].append({**sol.summary(), "accepted": accepted})
         if accepted and (best is None or sol.objective < best.objective):
