@@ -164,8 +164,13 @@ def run_sweep(spec: ModelSpec, settings: GridSettings, ap, ml, order, log_path: 
                 continue
             offset = (float(ap[point[0]]), float(ml[point[1]]))
             rec = sweep_point(spec, settings, point, offset, _warm_source(point, parent, done))
-            out.write(_log_line(rec))
-            out.flush()
+            try:
+                out.write(_log_line(rec))
+                out.flush()
+            except OSError as exc:              # a full disk: name the file
+                if exc.filename is None:
+                    exc.filename = str(log_path)
+                raise
             done[point] = rec
             solved += 1
     return done, solved

@@ -46,8 +46,9 @@ Safety layer (:class:`Stimulator`), applied to every frame, in this order:
 0. *Time* (above): a bad frame time -> BAD_TIME, baseline targeted.
 1. *Validity.*  A command that is missing (``None``), not an array of real
    numbers (strings, bools -- ``True`` is not 1 µs --, objects, ints too large
-   for a double: BAD_INPUT), of the wrong shape, holds NaN/inf, has a ``command_t`` that is not a real number (a string, a list, an
-   object, a bool), or is stale (its ``command_t`` older than the watchdog
+   for a double: BAD_INPUT), of the wrong shape, holds NaN/inf, has a
+   ``command_t`` that is not a real number (a string, a list, an object, a
+   bool), or is stale (its ``command_t`` older than the watchdog
    timeout, in the future -- the clocks disagree -- or not finite) is not used:
    the target becomes the safe baseline pattern (default: each channel's
    standing minimum, seed 000's M_base) and the frame is flagged
