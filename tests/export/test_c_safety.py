@@ -197,3 +197,18 @@ def test_safety_sources_embed_the_stimulator(nat):
         safety_c_sources(nat)
     with pytest.raises(ValueError, match="identifier"):
         safety_c_sources(stim, "pm-safety")
+
+
+@needs_gcc
+@pytest.mark.slow
+@pytest.mark.parametrize("config", ["default", "hold"])
+def test_compiled_safety_layer_agrees_on_a_million_frames(config, nat, tmp_path):
+    """The 1e6-frame version of the comparison (about a minute each): every frame identical, within the contract."""
+    stim = _safety_configs(nat)[config]
+    exe = build_safety_harness(stim, tmp_path, "pm_safety")
+    rec = _hostile_sequence(stim, 1_000_000, *((17, 0.0) if config == "default" else (18, 1234.5)))
+    c_seq, c_rc, c_flags, c_pw = run_safety_harness(exe, rec, len(nat), tmp_path)
+    p_seq, p_rc, p_flags, p_pw = stimulator_reference(stim, rec)
+    assert np.all(c_rc == 0) and np.array_equal(c_seq, p_seq) and np.array_equal(c_flags, p_flags)
+    assert np.max(np.abs(c_pw - p_pw)) == 0.0
+    check_frames_keep_the_contract(stim, rec[:, 0], c_flags, c_pw)
