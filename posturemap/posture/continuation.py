@@ -52,6 +52,7 @@ from ..infra import progress
 from ..infra.artifacts import (ArtifactError, canonical_checksum, read_verified_json, to_json_line, verified_payload,
                                write_verified_json)
 from ..infra.executors import make_executor
+from ..infra.interrupts import raise_if_interrupted
 
 log = logging.getLogger("posturemap")
 
@@ -126,6 +127,7 @@ def _warm_source(point: Index, parent: Index | None, done: dict[Index, dict]):
 def sweep_point(spec: ModelSpec, settings: GridSettings, point: Index, offset, source) -> dict:
     """One continuation step: solve ``point`` from ``source`` (see :func:`_warm_source`); the multistart
     path when the warm start is not accepted."""
+    raise_if_interrupted()
     model, _, neutral = context(spec, settings)
     solver = sweep_solver(spec, settings)
     t0 = time.perf_counter()
@@ -136,6 +138,7 @@ def sweep_point(spec: ModelSpec, settings: GridSettings, point: Index, offset, s
         return record
     src, z0, lam_x, lam_g = source
     sol = solver.solve(target, neutral.z if z0 is None else z0, lam_x, lam_g)
+    raise_if_interrupted()              # the solver returns from a Ctrl-C: never a result
     accepted = settings.acceptance.accepts(sol, neutral.com[2])
     warm = {"from": src, "solver": settings.sweep_solver, **sol.summary(), "accepted": accepted}
     if not accepted:
@@ -161,8 +164,13 @@ def run_sweep(spec: ModelSpec, settings: GridSettings, ap, ml, order, log_path: 
         for point, parent in progress.track(todo, "posture grid (continuation)", unit="point"):
             offset = (float(ap[point[0]]), float(ml[point[1]]))
             rec = sweep_point(spec, settings, point, offset, _warm_source(point, parent, done))
-            out.write(_log_line(rec))
-            out.flush()
+            try:
+                out.write(_log_line(rec))
+                out.flush()
+            except OSError as exc:              # a full disk: name the file
+                if exc.filename is None:
+                    exc.filename = str(log_path)
+                raise
             done[point] = rec
             solved += 1
     return done, solved
