@@ -28,7 +28,9 @@ from pathlib import Path
 
 # keys whose values are timings or provenance, not results
 IGNORED_KEYS = {"git_commit", "created", "created_at", "date", "timestamp", "platform", "packages", "python",
-                "total_s", "timings", "timings_s", "build_time_s", "sha256", "checksum", "config_hash"}
+                "total_s", "timings", "timings_s", "build_time_s", "sha256", "checksum", "config_hash",
+                # the compute ledger: what each stage's artifact cost to compute, in wall seconds
+                "stage_compute_s", "stage_compute_total_s", "compute_s"}
 _TIMING = re.compile(r"(^|_)(time|times|wall|elapsed|seconds|duration_wall)(_|$)|_time_s$|^t_solve|solve_time")
 IGNORED_FILES = {"posturemap.log"}
 
