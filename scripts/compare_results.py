@@ -29,8 +29,12 @@ from pathlib import Path
 # keys whose values are timings or provenance, not results
 IGNORED_KEYS = {"git_commit", "created", "created_at", "date", "timestamp", "platform", "packages", "python",
                 "total_s", "timings", "timings_s", "build_time_s", "sha256", "checksum", "config_hash",
-                # the compute ledger: what each stage's artifact cost to compute, in wall seconds
-                "stage_compute_s", "stage_compute_total_s", "compute_s"}
+                # the compute ledger and the trajectory optimisation's solve costs, in wall seconds
+                "stage_compute_s", "stage_compute_total_s", "compute_s", "guess_solves_s", "solved_now_s",
+                "reused_s", "reused_wall_estimate_s",
+                # how a run was executed, not what it computed: the worker count, and whether the trajectory
+                # optimisation's derivatives were compiled yet (CasADi's interpreter gives the same bits)
+                "workers", "derivatives"}
 _TIMING = re.compile(r"(^|_)(time|times|wall|elapsed|seconds|duration_wall)(_|$)|_time_s$|^t_solve|solve_time")
 IGNORED_FILES = {"posturemap.log"}
 

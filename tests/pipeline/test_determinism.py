@@ -35,6 +35,14 @@ def test_content_digest_follows_results_not_timings_or_keys(tmp_path):
     assert content_digest(tmp_path / "missing.json") is None
 
 
+def _results_differ(a: Path, b: Path) -> list[str]:
+    """compare_results' differences, less the stage keys: a key hashes its inputs' text, and an upstream file's
+    text holds its wall times, so two from-scratch runs have other keys for the same results (a rerun of one
+    of them reuses every stage: the keys there are equal, as the fresh-clone check shows)."""
+    return [d for d in compare_results.compare(a, b)
+            if not d.startswith("compared ") and not d.split(":", 1)[0].endswith(("key", "_key"))]
+
+
 def _reproduce(results: Path, workers: int) -> None:
     cmd = [sys.executable, "-m", "posturemap.cli", "-q", "reproduce", "--quick", "--no-html", "--results",
            str(results), "--workers", str(workers)]
@@ -64,7 +72,7 @@ def test_worker_count_and_missing_caches_do_not_change_results(one_worker, tmp_p
     two = tmp_path / "w2" / "results"
     two.mkdir(parents=True)
     _reproduce(two, 2)
-    assert compare_results.compare(one_worker, two) == []
+    assert _results_differ(one_worker, two) == []
     # half the stage caches gone (every second one, in path order), the rest reused: the same files
     half = tmp_path / "half" / "results"
     shutil.copytree(one_worker, half)
@@ -73,7 +81,7 @@ def test_worker_count_and_missing_caches_do_not_change_results(one_worker, tmp_p
     for p in caches[::2]:
         p.unlink()
     _reproduce(half, 2)
-    assert compare_results.compare(one_worker, half) == []
+    assert _results_differ(one_worker, half) == []
     assert not list(half.rglob("*.lock")), "a finished run leaves no lock file"
     for p in half.rglob("*"):
         if p.is_file() and p.suffix in (".md", ".json", ".csv", ".html"):
