@@ -34,8 +34,11 @@ IGNORED_KEYS = {"git_commit", "created", "created_at", "date", "timestamp", "pla
                 "reused_s", "reused_wall_estimate_s",
                 # how a run was executed, not what it computed: the worker count, and whether the trajectory
                 # optimisation's derivatives were compiled yet (CasADi's interpreter gives the same bits)
-                "workers", "derivatives"}
-_TIMING = re.compile(r"(^|_)(time|times|wall|elapsed|seconds|duration_wall)(_|$)|_time_s$|^t_solve|solve_time")
+                "workers", "derivatives",
+                # what this run did rather than what it found: solved now or reused from a cache, and its log
+                "log", "reused", "n_reused", "n_solved_now", "reused_inside_s", "run_s"}
+_TIMING = re.compile(r"(^|_)(time|times|wall|elapsed|seconds|duration_wall)(_|$)|_time_s$|^t_solve|solve_time|"
+                     r"_this_run$")
 IGNORED_FILES = {"posturemap.log"}
 
 

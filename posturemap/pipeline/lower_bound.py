@@ -273,11 +273,10 @@ def refine_ramp(subject_dir: str, settings: LowerBoundSettings, target: str, nam
             "max_intervals": settings.max_intervals, "solver_options": solver_options(), "version": 3}
     if path.exists():
         try:
-            old = read_verified_json(path)
-            if old.get("request") == want:
-                for f in old["files"].values():
-                    to.PostureShiftSolution.load(f)          # its solutions must be whole too
-                return {**old, "log": [f"{path.name}: reused ({old['stopped']})"], "reused": True,
+            old, files = read_verified_json(path), {k: str(path.with_suffix(f".{k}.json")) for k in ("solution", "check")}
+            if old.get("request") == want:     # its solutions whole and beside it (not where it was first written)
+                [to.PostureShiftSolution.load(f) for f in files.values()]
+                return {**old, "files": files, "log": [f"{path.name}: reused ({old['stopped']})"], "reused": True,
                         "compute_s": float(old.get("wall_time_s", 0.0))}
         except (ValueError, KeyError, TypeError, OSError) as exc:
             logging.getLogger("posturemap").warning("recomputing the mesh study %s: %s", path, exc)
